@@ -1,0 +1,1 @@
+"""Async device adapters: MotionNode IMU, NMEA GNSS, CAN wheel-speed odometry."""

@@ -1,0 +1,5 @@
+import sys
+
+from navd.cli import main
+
+sys.exit(main())

@@ -1,0 +1,1 @@
+"""Sensor analysis: Allan variance, frame statistics, calibration, pre-filters, events."""

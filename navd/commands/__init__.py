@@ -1,0 +1,1 @@
+"""One module per `navd` sub-command; each exposes register(subparsers)."""

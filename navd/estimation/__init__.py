@@ -1,0 +1,1 @@
+"""Pure, deterministic estimation library (numpy only; no I/O, no clock)."""

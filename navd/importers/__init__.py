@@ -1,0 +1,1 @@
+"""Converters from datasets and device logs to navd's MCAP layout."""

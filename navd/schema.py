@@ -1,0 +1,313 @@
+"""One definition per message type: JSON Schema, JSON encoding and validation.
+
+A message type is a frozen dataclass whose fields carry metadata made with
+:func:`spec` (unit, bounds, allowed values, fixed length, description).  From
+that single definition this module derives
+
+* ``json_schema(cls)``: the JSON Schema (draft 2020-12) stored in MCAP and
+  sent as the Zenoh schema name,
+* ``to_dict`` / ``encode``: the JSON payload (NaN/inf are never written),
+* ``from_dict`` / ``decode``: parsing with validation; a bad value raises
+  :class:`ValidationError` naming the field and what was allowed.
+
+Supported field types: ``float``, ``int``, ``str``, ``bool``, ``list[float]``
+(optionally fixed length), ``list[int]``, ``dict[str, Any]`` (free-form
+object), nested message dataclasses, and ``X | None`` of each.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import types
+import typing
+from typing import Any, TypeVar, Union, get_args, get_origin
+
+T = TypeVar("T")
+
+_SCHEMA_NAME_ATTR = "__navd_schema_name__"
+
+
+class ValidationError(ValueError):
+    """A message failed validation; the text names the field and the rule."""
+
+
+def spec(
+    *,
+    doc: str,
+    unit: str | None = None,
+    minimum: float | None = None,
+    maximum: float | None = None,
+    length: int | None = None,
+    choices: tuple[str, ...] | None = None,
+    default: Any = dataclasses.MISSING,
+    default_factory: Any = dataclasses.MISSING,
+) -> Any:
+    """Declare a message field with its documentation and constraints."""
+    meta = {
+        "doc": doc,
+        "unit": unit,
+        "minimum": minimum,
+        "maximum": maximum,
+        "length": length,
+        "choices": choices,
+    }
+    if default_factory is not dataclasses.MISSING:
+        return dataclasses.field(default_factory=default_factory, metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def message(name: str) -> Any:
+    """Class decorator: register the schema name (e.g. ``navd.ImuSample``)."""
+
+    def wrap(cls: type[T]) -> type[T]:
+        setattr(cls, _SCHEMA_NAME_ATTR, name)
+        return cls
+
+    return wrap
+
+
+def schema_name(cls_or_obj: Any) -> str:
+    cls = cls_or_obj if isinstance(cls_or_obj, type) else type(cls_or_obj)
+    name = getattr(cls, _SCHEMA_NAME_ATTR, None)
+    if name is None:
+        raise TypeError(f"{cls.__name__} is not a navd message type")
+    return str(name)
+
+
+# --------------------------------------------------------------------------- types
+
+
+def _unwrap_optional(tp: Any) -> tuple[Any, bool]:
+    origin = get_origin(tp)
+    if origin in (Union, types.UnionType):
+        args = [a for a in get_args(tp) if a is not type(None)]
+        if len(args) == 1 and len(get_args(tp)) == 2:
+            return args[0], True
+        raise TypeError(f"unsupported union {tp}")
+    return tp, False
+
+
+_hints_cache: dict[type, dict[str, Any]] = {}
+
+
+def _hints(cls: type) -> dict[str, Any]:
+    h = _hints_cache.get(cls)
+    if h is None:
+        h = typing.get_type_hints(cls)
+        _hints_cache[cls] = h
+    return h
+
+
+def _field_schema(tp: Any, meta: dict[str, Any]) -> dict[str, Any]:
+    base, optional = _unwrap_optional(tp)
+    out: dict[str, Any]
+    origin = get_origin(base)
+    if base is float:
+        out = {"type": "number"}
+    elif base is bool:
+        out = {"type": "boolean"}
+    elif base is int:
+        out = {"type": "integer"}
+    elif base is str:
+        out = {"type": "string"}
+        if meta.get("choices"):
+            out["enum"] = list(meta["choices"])
+    elif origin is list:
+        (item,) = get_args(base)
+        item_type = {int: "integer", str: "string"}.get(item, "number")
+        out = {"type": "array", "items": {"type": item_type}}
+        if meta.get("length") is not None:
+            out["minItems"] = out["maxItems"] = meta["length"]
+    elif origin is dict:
+        out = {"type": "object"}
+    elif dataclasses.is_dataclass(base):
+        out = json_schema(base, top=False)
+    else:
+        raise TypeError(f"unsupported field type {base}")
+    if meta.get("minimum") is not None:
+        out["minimum"] = meta["minimum"]
+    if meta.get("maximum") is not None:
+        out["maximum"] = meta["maximum"]
+    desc = meta.get("doc", "")
+    if meta.get("unit"):
+        desc = f"{desc} [{meta['unit']}]"
+    if desc:
+        out["description"] = desc
+    if optional:
+        t = out.get("type")
+        if isinstance(t, str):
+            out["type"] = [t, "null"]
+        if "enum" in out:
+            out["enum"] = [*out["enum"], None]
+    return out
+
+
+def json_schema(cls: type, top: bool = True) -> dict[str, Any]:
+    """The JSON Schema of a message type, derived from its dataclass fields."""
+    hints = _hints(cls)
+    props: dict[str, Any] = {}
+    required: list[str] = []
+    for f in dataclasses.fields(cls):
+        props[f.name] = _field_schema(hints[f.name], dict(f.metadata))
+        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            required.append(f.name)
+    out: dict[str, Any] = {
+        "type": "object",
+        "properties": props,
+        "required": required,
+        "additionalProperties": False,
+    }
+    if cls.__doc__:
+        out["description"] = " ".join(cls.__doc__.split())
+    if top:
+        out = {
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": schema_name(cls),
+            **out,
+        }
+    return out
+
+
+def schema_bytes(cls: type) -> bytes:
+    return json.dumps(json_schema(cls), separators=(",", ":"), sort_keys=True).encode()
+
+
+# ------------------------------------------------------------------- validation
+
+
+def _check_number(name: str, v: Any, meta: dict[str, Any], integer: bool) -> float | int:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ValidationError(f"{name}: expected a number, got {v!r}")
+    if integer:
+        if isinstance(v, float):
+            if not v.is_integer():
+                raise ValidationError(f"{name}: expected an integer, got {v!r}")
+            v = int(v)
+    else:
+        v = float(v)
+        if not math.isfinite(v):
+            raise ValidationError(f"{name}: must be finite, got {v!r}")
+    lo, hi = meta.get("minimum"), meta.get("maximum")
+    if lo is not None and v < lo:
+        raise ValidationError(f"{name}: {v!r} is below the minimum {lo}")
+    if hi is not None and v > hi:
+        raise ValidationError(f"{name}: {v!r} is above the maximum {hi}")
+    return v
+
+
+def _parse_value(name: str, tp: Any, meta: dict[str, Any], v: Any) -> Any:
+    base, optional = _unwrap_optional(tp)
+    if v is None:
+        if optional:
+            return None
+        raise ValidationError(f"{name}: required, got null")
+    origin = get_origin(base)
+    if base is float:
+        return _check_number(name, v, meta, integer=False)
+    if base is int:
+        return _check_number(name, v, meta, integer=True)
+    if base is bool:
+        if not isinstance(v, bool):
+            raise ValidationError(f"{name}: expected true/false, got {v!r}")
+        return v
+    if base is str:
+        if not isinstance(v, str):
+            raise ValidationError(f"{name}: expected a string, got {v!r}")
+        choices = meta.get("choices")
+        if choices and v not in choices:
+            raise ValidationError(f"{name}: {v!r} is not one of {', '.join(choices)}")
+        return v
+    if origin is list:
+        (item,) = get_args(base)
+        if isinstance(v, tuple):
+            v = list(v)
+        if hasattr(v, "tolist"):
+            v = v.tolist()
+        if not isinstance(v, list):
+            raise ValidationError(f"{name}: expected a list, got {v!r}")
+        n = meta.get("length")
+        if n is not None and len(v) != n:
+            raise ValidationError(f"{name}: expected {n} values, got {len(v)}")
+        if item is str:
+            for i, x in enumerate(v):
+                if not isinstance(x, str):
+                    raise ValidationError(f"{name}[{i}]: expected a string, got {x!r}")
+            return list(v)
+        item_meta = {"minimum": meta.get("minimum"), "maximum": meta.get("maximum")}
+        return [
+            _check_number(f"{name}[{i}]", x, item_meta, integer=item is int) for i, x in enumerate(v)
+        ]
+    if origin is dict:
+        if not isinstance(v, dict):
+            raise ValidationError(f"{name}: expected an object, got {v!r}")
+        return dict(v)
+    if dataclasses.is_dataclass(base):
+        if isinstance(v, base):
+            return v
+        if not isinstance(v, dict):
+            raise ValidationError(f"{name}: expected an object, got {v!r}")
+        return _from_dict(base, v, prefix=f"{name}.")  # type: ignore[arg-type]
+    raise TypeError(f"unsupported field type {base}")
+
+
+def _from_dict(cls: type[T], data: dict[str, Any], prefix: str = "") -> T:
+    if not isinstance(data, dict):
+        raise ValidationError(f"{prefix or schema_name(cls)}: expected an object")
+    hints = _hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = set(data) - set(fields)
+    if unknown:
+        raise ValidationError(f"{prefix}{sorted(unknown)[0]}: unknown field")
+    kwargs: dict[str, Any] = {}
+    for fname, f in fields.items():
+        if fname not in data:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ValidationError(f"{prefix}{fname}: required field missing")
+            continue
+        kwargs[fname] = _parse_value(prefix + fname, hints[fname], dict(f.metadata), data[fname])
+    return cls(**kwargs)
+
+
+def from_dict(cls: type[T], data: dict[str, Any]) -> T:
+    """Build and validate a message from a JSON-like dict."""
+    return _from_dict(cls, data)
+
+
+def validate(obj: Any) -> None:
+    """Validate a constructed message (raises ValidationError)."""
+    from_dict(type(obj), to_dict(obj))
+
+
+def _plain(v: Any) -> Any:
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        return to_dict(v)
+    if isinstance(v, tuple):
+        return [_plain(x) for x in v]
+    if isinstance(v, list):
+        return [_plain(x) for x in v]
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if hasattr(v, "tolist"):
+        return v.tolist()
+    return v
+
+
+def to_dict(obj: Any) -> dict[str, Any]:
+    """The message as a JSON-ready dict (nested messages become dicts)."""
+    return {f.name: _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+
+
+def encode(obj: Any) -> bytes:
+    """Compact JSON bytes; NaN or infinity is refused (it is not JSON)."""
+    return json.dumps(to_dict(obj), separators=(",", ":"), allow_nan=False).encode()
+
+
+def decode(cls: type[T], data: bytes | str) -> T:
+    """Parse JSON bytes into a validated message."""
+    try:
+        raw = json.loads(data)
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ValidationError(f"{schema_name(cls)}: not JSON ({e})") from e
+    return from_dict(cls, raw)
