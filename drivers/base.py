@@ -40,8 +40,12 @@ Emit = Callable[[Output], None]
 
 
 def host_time_s() -> float:
-    """Seconds on the live navd timeline (host monotonic clock)."""
-    return time.monotonic()
+    """Seconds on the live navd timeline (host monotonic clock).
+
+    Taken from integer nanoseconds so that ``t_to_ns(t) / 1e9 == t`` exactly (for uptimes
+    below ~46 days): replay feeds decoders ``RawChunk.t_ns / 1e9`` and gets bit-identical samples.
+    """
+    return time.monotonic_ns() / 1e9
 
 
 class StreamDecoder(Protocol):

@@ -24,6 +24,17 @@ from navd.schema import ValidationError
 # Sub-command modules, in the order `navd --help` lists them.
 COMMAND_MODULES = [
     "navd.commands.config_cmd",
+    "navd.commands.evaluate_cmd",
+    "navd.commands.import_cmd",
+    "navd.commands.info_cmd",
+    "navd.commands.run_cmd",
+    "navd.commands.replay_cmd",
+    "navd.commands.demo_cmd",
+    "navd.commands.watch_cmd",
+    "navd.commands.allan_cmd",
+    "navd.commands.stats_cmd",
+    "navd.commands.calibrate_cmd",
+    "navd.commands.events_cmd",
 ]
 
 

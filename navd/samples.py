@@ -101,6 +101,13 @@ class GnssFix:
     vel_std_mps: float | None = spec(doc="velocity std (per axis)", unit="m/s", minimum=0, default=None)
     t_host: float | None = spec(doc="host arrival time of the epoch's last sentence", unit="s", default=None)
     latency_s: float | None = spec(doc="estimated receiver output latency (arrival - fix time)", unit="s", default=None)
+    alt_msl_m: float | None = spec(doc="height above mean sea level (geoid) as the receiver reported it", unit="m", default=None)
+    tod_utc_s: float | None = spec(
+        doc="UTC time of day of the fix (known even when the date is not)", unit="s", minimum=0, maximum=86401, default=None
+    )
+    geoid_sep_m: float | None = spec(
+        doc="geoid separation (ellipsoid - geoid) from the receiver; when null alt_m is null too", unit="m", default=None
+    )
 
     @property
     def has_fix(self) -> bool:

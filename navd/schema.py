@@ -122,7 +122,7 @@ def _field_schema(tp: Any, meta: dict[str, Any]) -> dict[str, Any]:
             out["minItems"] = out["maxItems"] = meta["length"]
     elif origin is dict:
         out = {"type": "object"}
-    elif dataclasses.is_dataclass(base):
+    elif isinstance(base, type) and dataclasses.is_dataclass(base):
         out = json_schema(base, top=False)
     else:
         raise TypeError(f"unsupported field type {base}")
@@ -243,7 +243,7 @@ def _parse_value(name: str, tp: Any, meta: dict[str, Any], v: Any) -> Any:
         if not isinstance(v, dict):
             raise ValidationError(f"{name}: expected an object, got {v!r}")
         return dict(v)
-    if dataclasses.is_dataclass(base):
+    if isinstance(base, type) and dataclasses.is_dataclass(base):
         if isinstance(v, base):
             return v
         if not isinstance(v, dict):

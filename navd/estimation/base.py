@@ -1,0 +1,354 @@
+"""The filter interface every navd estimation filter implements, and the registry.
+
+Contract (read this before writing a filter)
+============================================
+
+Frames and units
+----------------
+* ``vehicle`` frame: forward-right-down (FRD).  The engine rotates every IMU
+  sample from the IMU's body frame into the vehicle frame with the configured
+  mounting rotation (``[imu] mounting_rpy_deg``) *before* a filter sees it, so
+  filters only ever see vehicle-frame specific force and angular rate.
+* Navigation frame: local ENU (east, north, up) tangent plane anchored at
+  ``FilterSetup.origin`` (the first admitted GNSS fix; see
+  :class:`navd.estimation.geo.LocalFrame`).  Positions are metres in that frame.
+* Heading: clockwise from north, radians (psi); yaw rate about the vehicle
+  *down* axis is the heading rate on a level road.
+* SI inside (m, m/s, m/s^2, rad, rad/s, s).
+
+Life cycle (driven by :mod:`navd.engine`, always in sensor-time order)
+------------------------------------------------------------------------
+1. ``flt = create_filter(name, setup)`` where ``setup`` is a :class:`FilterSetup`
+   (rate, seed, SI noise, the full navd Config object as ``setup.config`` for
+   filter-specific sections, lever arm, origin).
+2. ``flt.initialize(init)`` once, with an :class:`InitialState` from the
+   alignment (roll/pitch from gravity, heading if known, biases learnt at
+   standstill, position/velocity from the first admitted GNSS fix).
+3. Repeatedly, in time order:
+
+   * ``flt.predict(step)`` with an :class:`ImuStep` covering ``(t - dt, t]``.
+     Steps are on the filter-rate grid (default 50 Hz); when a GNSS fix falls
+     inside a grid interval the engine splits that interval, so the step ends
+     exactly at the fix time and the remainder follows as a short step.
+   * ``flt.update_gnss(meas)`` with a :class:`GnssMeasurement` at ``meas.t ==``
+     the time of the last step.  Returns a list of :class:`UpdateResult` (one
+     per fused group, e.g. ``"gnss.pos"`` and ``"gnss.vel"``).
+   * ``flt.update_speed(meas)`` (wheel / odometer forward speed),
+     ``flt.update_zero_velocity(t, std_mps)``, ``flt.update_zero_rate(t,
+     std_radps)`` (zero heading rate while stopped; learns the gyro bias).
+   * ``flt.set_stationary(t, flag)``: the engine's standstill decision (hold
+     position and heading while stopped; the engine then sends ZVU/ZIHR
+     updates and does not fuse GNSS position, so position drift is 0).
+   * ``flt.reset_heading(t, heading_rad, std_rad)`` (heading from GNSS course
+     or the magnetometer, at alignment), ``flt.reset_to_gnss(meas)`` (after
+     sustained rejection or a glitch jump: position and velocity are set to the
+     fix and their covariance re-initialised; biases kept).
+
+4. ``flt.solution()`` -> :class:`NavSolution` at the time of the last step.
+
+Every update returns an :class:`UpdateResult` with ``accepted`` and the
+``test_ratio`` = max_i innov_i^2 / (gate^2 * S_ii) (PX4 convention: > 1 means
+rejected).  A filter must never emit NaN: when its covariance stops being
+positive definite it repairs itself (symmetrise, jitter, or re-initialise) and
+reports that through :meth:`NavFilter.pop_events` as ``("filter.reset",
+detail)`` tuples, which the engine turns into Events.
+
+Determinism: a filter may use randomness only from ``np.random.default_rng(
+setup.seed)`` created in its constructor; the same calls give bit-identical
+results.  ``copy()`` returns an independent deep copy (the output predictor and
+what-if replays may propagate a copy without touching the original).
+
+Purity: modules in ``navd.estimation`` import numpy (and the standard library's
+math/dataclasses/typing) only; no I/O, clock, asyncio, serial, zenoh or mcap.
+
+Registration
+------------
+``register_filter(name, factory)`` adds a filter; ``factory(setup) -> NavFilter``.
+Built-in names (``lkf kpka ikf ekf aekf ukf pf``) register on first use;
+plug-in names (``ins``, ``ins-ukf``, ``baseline``) are looked up by importing
+the module listed in :data:`PLUGIN_MODULES`, which must call
+``register_filter`` at import time.
+"""
+
+from __future__ import annotations
+
+import copy as _copy
+import importlib
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from navd.estimation.geo import LocalFrame
+from navd.estimation.noise import ImuNoise
+
+__all__ = [
+    "PLUGIN_MODULES",
+    "FilterSetup",
+    "GnssMeasurement",
+    "ImuStep",
+    "InitialState",
+    "NavFilter",
+    "NavSolution",
+    "SpeedMeasurement",
+    "UpdateResult",
+    "create_filter",
+    "filter_names",
+    "gate_test",
+    "register_filter",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class ImuStep:
+    """IMU integrated over one filter step ``(t - dt, t]``, vehicle frame (FRD).
+
+    ``f_mps2``/``w_radps`` are the mean specific force / angular rate over the
+    step (= ``dv / dt``, ``dtheta / dt``); ``dv_mps``/``dtheta_rad`` the
+    increments; ``*_prev`` the previous step's increments (for coning and
+    sculling corrections in 3-D strapdown filters; zeros for the first step).
+    ``mag_ut`` is the last magnetometer sample in the step (vehicle frame) or None.
+    """
+
+    t: float
+    dt: float
+    f_mps2: np.ndarray
+    w_radps: np.ndarray
+    dv_mps: np.ndarray
+    dtheta_rad: np.ndarray
+    dv_prev_mps: np.ndarray
+    dtheta_prev_rad: np.ndarray
+    mag_ut: np.ndarray | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class GnssMeasurement:
+    """A GNSS fix prepared by the engine (noise already floored/capped, std 0/NaN rejected).
+
+    ``pos_enu_m`` is the antenna position in the filter's local ENU frame;
+    the geodetic fields are kept for filters working in lat/lon.  Velocity
+    components that the receiver did not give are NaN (``vel_enu_mps[2]`` is
+    NaN when there is no vertical velocity); ``vel_enu_mps`` is None when the
+    fix has no velocity at all.  ``gate_sigma`` is the innovation gate in sigma.
+    """
+
+    t: float
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    pos_enu_m: np.ndarray
+    pos_std_enu_m: np.ndarray
+    vel_enu_mps: np.ndarray | None
+    vel_std_mps: float
+    speed_mps: float | None
+    course_rad: float | None
+    gate_sigma: float = 5.0
+
+
+@dataclass(frozen=True, slots=True)
+class SpeedMeasurement:
+    """Forward speed along the vehicle x axis (wheel speed / odometer), m/s."""
+
+    t: float
+    speed_mps: float
+    std_mps: float
+    gate_sigma: float = 5.0
+
+
+@dataclass(frozen=True, slots=True)
+class UpdateResult:
+    """Outcome of one measurement update.
+
+    ``test_ratio``: max_i innov_i^2 / (gate^2 S_ii) (> 1 rejected); ``nis``:
+    innovation' S^-1 innovation (chi-square with ``dof`` degrees of freedom
+    when the filter is consistent).
+    """
+
+    kind: str
+    accepted: bool
+    test_ratio: float
+    nis: float = 0.0
+    dof: int = 0
+    innovation: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class InitialState:
+    """What the alignment and the first admitted fix know; std in the same units."""
+
+    t: float
+    roll_rad: float
+    pitch_rad: float
+    heading_rad: float
+    heading_std_rad: float
+    pos_enu_m: np.ndarray
+    pos_std_m: float
+    vel_enu_mps: np.ndarray
+    vel_std_mps: float
+    gyro_bias_radps: np.ndarray
+    accel_bias_mps2: np.ndarray
+    static_f_mps2: np.ndarray  # mean vehicle-frame specific force at standstill (gravity + bias)
+
+
+@dataclass(slots=True)
+class NavSolution:
+    """A filter's navigation solution at time ``t``.
+
+    ``lat/lon/alt`` may be None: the engine then converts ``pos_enu_m`` with
+    the setup's origin.  Biases are in the vehicle frame (the engine rotates
+    them back to the body frame for NavState).  ``distance_m`` None: the
+    engine integrates horizontal speed.  ``extra``: filter-specific scalars.
+    """
+
+    t: float
+    pos_enu_m: np.ndarray
+    vel_enu_mps: np.ndarray
+    roll_rad: float
+    pitch_rad: float
+    heading_rad: float
+    pos_std_m: float
+    vel_std_mps: float
+    heading_std_rad: float
+    accel_bias_mps2: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    gyro_bias_radps: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    lat_deg: float | None = None
+    lon_deg: float | None = None
+    alt_m: float | None = None
+    distance_m: float | None = None
+    extra: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class FilterSetup:
+    """Everything a filter factory gets.
+
+    ``config`` is the resolved navd Config (duck-typed here so the library does
+    not import the I/O side); filters read their own section from it, e.g.
+    ``setup.config.ukf``.  ``noise`` is already in SI (:mod:`navd.estimation.noise`).
+    """
+
+    rate_hz: float
+    seed: int
+    noise: ImuNoise
+    origin: LocalFrame
+    config: Any = None
+    lever_arm_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    gravity_mps2: float = 9.80665
+
+
+class NavFilter:
+    """Base class of all filters (see the module docstring for the contract)."""
+
+    name: str = "abstract"
+
+    def __init__(self, setup: FilterSetup) -> None:
+        self.setup = setup
+        self.stationary = False
+        self._events: list[tuple[str, str]] = []
+
+    # --- life cycle ---------------------------------------------------------
+    def initialize(self, init: InitialState) -> None:
+        raise NotImplementedError
+
+    def predict(self, step: ImuStep) -> None:
+        raise NotImplementedError
+
+    # --- measurements -------------------------------------------------------
+    def update_gnss(self, meas: GnssMeasurement) -> list[UpdateResult]:
+        raise NotImplementedError
+
+    def update_speed(self, meas: SpeedMeasurement) -> UpdateResult:
+        return UpdateResult("wheel.speed", False, 0.0)
+
+    def update_zero_velocity(self, t: float, std_mps: float) -> UpdateResult:
+        return UpdateResult("zvu.velocity", False, 0.0)
+
+    def update_zero_rate(self, t: float, std_radps: float) -> UpdateResult:
+        return UpdateResult("zvu.rate", False, 0.0)
+
+    def set_stationary(self, t: float, stationary: bool) -> None:
+        """The engine's standstill decision (ZVU mode).  While stationary a filter holds
+        position and heading (no integration of residual velocity / gyro noise)."""
+        self.stationary = stationary
+
+    def reset_heading(self, t: float, heading_rad: float, std_rad: float) -> None:
+        raise NotImplementedError
+
+    def reset_to_gnss(self, meas: GnssMeasurement) -> None:
+        raise NotImplementedError
+
+    # --- outputs ------------------------------------------------------------
+    def solution(self) -> NavSolution:
+        raise NotImplementedError
+
+    def copy(self) -> NavFilter:
+        return _copy.deepcopy(self)
+
+    def pop_events(self) -> list[tuple[str, str]]:
+        ev, self._events = self._events, []
+        return ev
+
+    def _event(self, kind: str, detail: str) -> None:
+        self._events.append((kind, detail))
+
+
+Factory = Callable[[FilterSetup], NavFilter]
+
+_REGISTRY: dict[str, Factory] = {}
+
+# Built-in filters: module that registers them on import.
+_BUILTIN_MODULES: dict[str, str] = {
+    "lkf": "navd.estimation.planar",
+    "kpka": "navd.estimation.planar",
+    "ikf": "navd.estimation.planar",
+    "ekf": "navd.estimation.planar",
+    "aekf": "navd.estimation.planar",
+    "ukf": "navd.estimation.ukf",
+    "pf": "navd.estimation.pf",
+}
+# Filters built elsewhere; the module must call register_filter(name, ...) on import.
+PLUGIN_MODULES: dict[str, str] = {
+    "ins": "navd.estimation.ins",
+    "ins-ukf": "navd.estimation.ins",
+    "baseline": "navd.estimation.baseline",
+}
+
+
+def register_filter(name: str, factory: Factory) -> None:
+    """Register (or replace) a filter factory under ``name``."""
+    _REGISTRY[name] = factory
+
+
+def filter_names() -> list[str]:
+    """Names that can be created (registered or importable)."""
+    names = set(_REGISTRY) | set(_BUILTIN_MODULES) | set(PLUGIN_MODULES)
+    return sorted(names)
+
+
+def create_filter(name: str, setup: FilterSetup) -> NavFilter:
+    """A new filter by name; KeyError naming the known filters if unknown."""
+    if name not in _REGISTRY:
+        module = _BUILTIN_MODULES.get(name) or PLUGIN_MODULES.get(name)
+        if module is not None:
+            try:
+                importlib.import_module(module)
+            except ImportError as e:
+                raise KeyError(f"filter {name!r} is not available ({e})") from None
+    if name not in _REGISTRY:
+        raise KeyError(f"unknown filter {name!r} (known: {', '.join(filter_names())})")
+    return _REGISTRY[name](setup)
+
+
+def gate_test(kind: str, innov: np.ndarray, S: np.ndarray, gate_sigma: float) -> UpdateResult:
+    """Innovation test ratio and NIS for one measurement group (accepted if ratio <= 1)."""
+    d = np.diag(S)
+    if not np.all(np.isfinite(innov)) or not np.all(np.isfinite(S)) or np.any(d <= 0):
+        return UpdateResult(kind, False, math.inf, math.inf, len(innov), tuple(float(v) for v in innov))
+    ratio = float(np.max(innov**2 / (gate_sigma**2 * d)))
+    try:
+        nis = float(innov @ np.linalg.solve(S, innov))
+    except np.linalg.LinAlgError:
+        nis = math.inf
+    return UpdateResult(kind, ratio <= 1.0, ratio, nis, len(innov), tuple(float(v) for v in innov))

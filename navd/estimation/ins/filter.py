@@ -1,0 +1,415 @@
+"""The ``ins`` filter: navd's NavFilter interface over the 3-D error-state INS.
+
+Navigation frame inside: local NED with geodetic position (WGS-84); the
+interface's ENU (positions in the setup origin's tangent plane, vel_enu_mps)
+is converted at the edges.  IMU steps arrive in the vehicle frame (FRD), so
+the mechanisation's body frame is the nominal vehicle frame; the residual
+mounting pitch/yaw states rotate it into the true vehicle frame for NHC and
+the odometer.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from navd.estimation.base import (
+    FilterSetup,
+    GnssMeasurement,
+    ImuStep,
+    InitialState,
+    NavFilter,
+    NavSolution,
+    SpeedMeasurement,
+    UpdateResult,
+)
+from navd.estimation.ins import aiding
+from navd.estimation.ins.ekf import IA, IBA, IBG, IM, IP, ISO, IV, NX, InsEkf
+from navd.estimation.ins.mechanization import Nominal
+from navd.estimation.ins.params import DEG, InsParams, params_from_config
+from navd.estimation.ins.rotations import (
+    dcm_to_euler,
+    euler_to_quat,
+    qmul,
+    qnormalize,
+    rotvec_to_quat,
+    wrap_pi,
+)
+
+HEADING_UNKNOWN_RAD = 30.0 * DEG  # above this heading std the filter aligns itself from GNSS course
+
+
+def params_from_setup(setup: FilterSetup) -> InsParams:
+    """INS parameters from the setup: the config's [noise]/[ins], else the setup's SI noise."""
+    cfg = setup.config
+    if cfg is not None and hasattr(cfg, "noise") and hasattr(cfg, "gnss"):
+        p = params_from_config(cfg)
+    else:
+        n = setup.noise
+        p = InsParams(
+            accel_vrw_mps_sqrts=n.accel_density,
+            gyro_arw_rad_sqrts=n.gyro_density,
+            accel_bias_sigma_mps2=n.accel_bias_std,
+            gyro_bias_sigma_radps=n.gyro_bias_std,
+            accel_bias_tau_s=n.accel_bias_tau_s,
+            gyro_bias_tau_s=n.gyro_bias_tau_s,
+        )
+    lever = tuple(float(v) for v in np.asarray(setup.lever_arm_m, dtype=float).reshape(3))
+    if any(lever):
+        from dataclasses import replace
+
+        p = replace(p, antenna_lever_arm_m=lever)
+    return p
+
+
+def _result(kind: str, accepted: bool, ratio: float, y: np.ndarray | None = None, nis: float = 0.0) -> UpdateResult:
+    innov = () if y is None else tuple(float(v) for v in y)
+    return UpdateResult(kind, accepted, ratio, nis, len(innov), innov)
+
+
+class InsFilter(NavFilter):
+    """Strapdown error-state EKF with GNSS, NHC, odometer, ZVU/ZIHR and mounting estimation."""
+
+    name = "ins"
+    core_cls: type[InsEkf] = InsEkf
+
+    def __init__(self, setup: FilterSetup, params: InsParams | None = None) -> None:
+        super().__init__(setup)
+        self.p = params if params is not None else params_from_setup(setup)
+        self.kf = self.core_cls(self.p)
+        self.t = 0.0
+        self.initialized = False
+        self.heading_known = False
+        self._t_nhc = -math.inf
+        self._hold: tuple[float, float, float] | None = None  # lat, lon, h held at standstill
+        self._hold_yaw: float | None = None
+        self._rate_sum = [0.0, 0.0, 0.0]
+        self._rate_dt = 0.0
+        self.last_ratio: dict[str, float] = {}
+        self.counters: dict[str, int] = {}
+        self.distance_m = 0.0
+        self._t_gnss_ok = -math.inf
+        self.mount_aligned = not self.p.estimate_mounting
+        self._mount_acc = [0.0, 0.0, 0.0]
+
+    # ------------------------------------------------------------ life cycle
+    def initialize(self, init: InitialState) -> None:
+        lat, lon, h = self.setup.origin.to_lla(np.asarray(init.pos_enu_m, dtype=float))
+        ve, vn, vu = (float(v) for v in init.vel_enu_mps)
+        x = Nominal(
+            lat=math.radians(lat), lon=math.radians(lon), h=h, v=(vn, ve, -vu),
+            q=euler_to_quat(init.roll_rad, init.pitch_rad, init.heading_rad),
+        )
+        x.bg = [float(v) for v in init.gyro_bias_radps]
+        x.ba = [float(v) for v in init.accel_bias_mps2]
+        hstd = float(init.heading_std_rad) if math.isfinite(init.heading_std_rad) else math.pi
+        self.heading_known = hstd < HEADING_UNKNOWN_RAD
+        bg_known = bool(np.any(np.asarray(init.gyro_bias_radps) != 0.0))
+        sig = self.kf.default_sigmas(
+            pos_m=max(init.pos_std_m, 0.1), vel_mps=max(init.vel_std_mps, 0.05),
+            level_rad=self.p.align_level_sigma_rad, heading_rad=min(hstd, HEADING_UNKNOWN_RAD),
+            gyro_bias_radps=(self.p.gyro_bias_sigma_radps * 2.0 if bg_known else None),
+        )
+        self.kf.initialize(x, sig)
+        self.t = init.t
+        self.initialized = True
+
+    def initialize_nominal(self, t: float, x: Nominal, sigmas: np.ndarray, heading_known: bool = True) -> None:
+        """Start directly from a geodetic nominal state (used by the INS runner and the tests)."""
+        self.kf.initialize(x, sigmas)
+        self.t = t
+        self.initialized = True
+        self.heading_known = heading_known
+
+    # ------------------------------------------------------------ time update
+    def predict(self, step: ImuStep) -> None:
+        dt = float(step.dt)
+        if dt <= 0.0 or not self.initialized:
+            self.t = float(step.t)
+            return
+        dth = step.dtheta_rad
+        dv = step.dv_mps
+        self.kf.predict((float(dth[0]), float(dth[1]), float(dth[2])), (float(dv[0]), float(dv[1]), float(dv[2])), dt)
+        self.t = float(step.t)
+        x = self.kf.x
+        if self.stationary:
+            w = self.kf.last_omega_b
+            self._rate_sum[0] += w[0] * dt
+            self._rate_sum[1] += w[1] * dt
+            self._rate_sum[2] += w[2] * dt
+            self._rate_dt += dt
+            if self._hold is not None:
+                x.lat, x.lon, x.h = self._hold
+        else:
+            self.distance_m += math.hypot(x.v[0], x.v[1]) * dt
+            self._maybe_nhc()
+
+    def _maybe_nhc(self) -> None:
+        p = self.p
+        if p.nhc_sigma_mps <= 0.0 or not self.heading_known:
+            return
+        if self.t - self._t_nhc < 1.0 / p.nhc_rate_hz - 1e-9:
+            return
+        if not self.mount_aligned:
+            self._t_nhc = self.t
+            self._mount_coarse()
+            return
+        x = self.kf.x
+        if math.hypot(x.v[0], x.v[1]) < p.nhc_min_speed_mps:
+            return
+        if abs(self.kf.last_omega_b[2]) > p.nhc_max_yaw_rate_radps:
+            return
+        self._t_nhc = self.t
+        y, H, R = aiding.nhc(self.kf, p.nhc_sigma_mps)
+        ok, ratio = self.kf.update(y, H, R, p.pseudo_gate_sd)
+        self._count("nhc", ok, ratio)
+
+    def _count(self, kind: str, ok: bool, ratio: float) -> None:
+        key = kind + (".accepted" if ok else ".rejected")
+        self.counters[key] = self.counters.get(key, 0) + 1
+        self.last_ratio[kind] = ratio
+
+    # ------------------------------------------------------------ measurements
+    def update_gnss(self, meas: GnssMeasurement) -> list[UpdateResult]:
+        if not self.initialized:
+            return [_result("gnss.pos", False, math.inf)]
+        out: list[UpdateResult] = []
+        v_ned = None
+        if meas.vel_enu_mps is not None:
+            ve = np.asarray(meas.vel_enu_mps, dtype=float)
+            v_ned = np.array((ve[1], ve[0], -ve[2]))
+        if not self.heading_known:
+            # no heading yet: wait for driving fast enough, then align on the course
+            if v_ned is not None and self._align_heading_from_course(v_ned, meas):
+                return [_result("gnss.align", True, 0.0)]
+            return [_result("gnss.pos", False, 0.0)]
+        gate = meas.gate_sigma
+        if not self.stationary:
+            std = np.asarray(meas.pos_std_enu_m, dtype=float)
+            s_h = float(max(math.hypot(std[0], std[1]) / math.sqrt(2.0), self.p.gnss_pos_sigma_floor_m))
+            s_v = float(max(std[2], self.p.gnss_pos_sigma_floor_m))
+            y, H, R = aiding.gnss_position(self.kf, math.radians(meas.lat_deg), math.radians(meas.lon_deg), meas.alt_m, s_h, s_v)
+            ok, ratio = self.kf.update(y, H, R, gate)
+            if ok:
+                self._t_gnss_ok = self.t
+            self._count("gnss.pos", ok, ratio)
+            out.append(_result("gnss.pos", ok, ratio, y))
+        if v_ned is not None and self.p.use_gnss_velocity and self.heading_known and not self.stationary:
+            s = max(float(meas.vel_std_mps), self.p.gnss_vel_sigma_floor_mps)
+            if self.p.gnss_vel_delay_s > 0.0:
+                # the receiver velocity is older than its position: compare like with like
+                v_ned = v_ned - self._velocity_at_delay(self.p.gnss_vel_delay_s)
+            if math.isfinite(v_ned[2]):
+                y, H, R = aiding.gnss_velocity(self.kf, v_ned, s, 1.5 * s)
+            else:
+                y, H, R = aiding.gnss_velocity(self.kf, v_ned, s, None)
+            ok, ratio = self.kf.update(y, H, R, gate)
+            self._count("gnss.vel", ok, ratio)
+            out.append(_result("gnss.vel", ok, ratio, y))
+        return out
+
+    def _align_heading_from_course(self, v_ned: np.ndarray, meas: GnssMeasurement) -> bool:
+        """Heading from GNSS course once driving fast enough (no user input); resets position and velocity."""
+        speed = math.hypot(v_ned[0], v_ned[1])
+        if speed < self.p.align_speed_mps:
+            return False
+        course = math.atan2(v_ned[1], v_ned[0])
+        self.reset_heading(self.t, course, self.p.align_heading_sigma_rad)
+        self.reset_to_gnss(meas)
+        self._event("ins.aligned", f"heading from GNSS course {math.degrees(course) % 360:.1f} deg at {speed:.1f} m/s")
+        return True
+
+    def _velocity_at_delay(self, delay_s: float) -> np.ndarray:
+        """Velocity correction v(t - delay) - v(t) from the current acceleration (NED)."""
+        from navd.estimation.ins import earth
+
+        x = self.kf.x
+        f_n = self.kf.dcm() @ np.asarray(self.kf.last_f_b)
+        a = f_n + np.array((0.0, 0.0, earth.gravity_mps2(x.lat, x.h)))
+        return -a * delay_s
+
+    def _mount_coarse(self) -> None:
+        """Coarse IMU-to-vehicle pitch/yaw misalignment from the body-frame velocity direction.
+
+        While driving straight with GNSS, the vehicle moves along its own forward
+        axis; the direction of the body-frame velocity gives the residual mounting.
+        Then NHC and the odometer start and the filter refines the two angles.
+        """
+        p = self.p
+        x = self.kf.x
+        vn = np.asarray(x.v)
+        speed = math.hypot(vn[0], vn[1])
+        if speed < max(p.nhc_min_speed_mps, 3.0) or abs(self.kf.last_omega_b[2]) > 5.0 * DEG:
+            return
+        if self.t - self._t_gnss_ok > 1.5:
+            return
+        v_b = self.kf.dcm().T @ vn
+        self._mount_acc[0] += math.atan2(-v_b[2], math.hypot(v_b[0], v_b[1]))
+        self._mount_acc[1] += math.atan2(v_b[1], v_b[0])
+        self._mount_acc[2] += 1.0
+        if self._mount_acc[2] * (1.0 / p.nhc_rate_hz) >= p.mount_coarse_s:
+            n = self._mount_acc[2]
+            x.mount[0] = self._mount_acc[0] / n
+            x.mount[1] = self._mount_acc[1] / n
+            P = self.kf.P
+            P[IM:IM + 2, :] = 0.0
+            P[:, IM:IM + 2] = 0.0
+            P[IM, IM] = P[IM + 1, IM + 1] = p.mount_sigma_rad**2
+            self.mount_aligned = True
+            self._event("ins.mounting", f"coarse mounting pitch {math.degrees(x.mount[0]):.2f} deg, yaw {math.degrees(x.mount[1]):.2f} deg")
+
+    def update_speed(self, meas: SpeedMeasurement) -> UpdateResult:
+        if not self.initialized or not self.heading_known or self.stationary or not self.mount_aligned:
+            return _result("wheel.speed", False, 0.0)
+        y, H, R = aiding.odometer(self.kf, float(meas.speed_mps), max(float(meas.std_mps), 1e-3))
+        ok, ratio = self.kf.update(y, H, R, meas.gate_sigma)
+        self._count("wheel.speed", ok, ratio)
+        return _result("wheel.speed", ok, ratio, y)
+
+    def update_zero_velocity(self, t: float, std_mps: float) -> UpdateResult:
+        if not self.initialized:
+            return _result("zvu.velocity", False, 0.0)
+        y, H, R = aiding.zupt(self.kf, max(std_mps, 1e-4))
+        ok, ratio = self.kf.update(y, H, R, None)
+        self._count("zvu.velocity", ok, ratio)
+        return _result("zvu.velocity", ok, ratio, y)
+
+    def update_zero_rate(self, t: float, std_radps: float) -> UpdateResult:
+        """Zero angular rate (learns the 3-axis gyro bias) and heading hold while stopped."""
+        if not self.initialized:
+            return _result("zvu.rate", False, 0.0)
+        if self._rate_dt > 0.0:
+            w = (self._rate_sum[0] / self._rate_dt, self._rate_sum[1] / self._rate_dt, self._rate_sum[2] / self._rate_dt)
+        else:
+            w = self.kf.last_omega_b
+        self._rate_sum = [0.0, 0.0, 0.0]
+        self._rate_dt = 0.0
+        y, H, R = aiding.zaru(self.kf, w, max(std_radps, 1e-6))
+        ok, ratio = self.kf.update(y, H, R, self.p.pseudo_gate_sd)
+        self._count("zvu.rate", ok, ratio)
+        if self.stationary and self._hold_yaw is not None and self.heading_known:
+            yh, Hh, Rh = aiding.heading(self.kf, self._hold_yaw, self.p.heading_hold_sigma_rad)
+            self.kf.update(yh, Hh, Rh, None)
+        return _result("zvu.rate", ok, ratio, y)
+
+    def update_heading(self, t: float, heading_rad: float, std_rad: float, gate_sd: float | None = None) -> UpdateResult:
+        """Absolute heading (magnetometer or dual antenna), gated."""
+        if not self.initialized or not self.heading_known:
+            return _result("mag.heading", False, 0.0)
+        y, H, R = aiding.heading(self.kf, heading_rad, std_rad)
+        ok, ratio = self.kf.update(y, H, R, gate_sd)
+        self._count("mag.heading", ok, ratio)
+        return _result("mag.heading", ok, ratio, y)
+
+    def set_stationary(self, t: float, stationary: bool) -> None:
+        if stationary and not self.stationary and self.initialized:
+            x = self.kf.x
+            self._hold = (x.lat, x.lon, x.h)
+            self._hold_yaw = aiding.yaw_of(self.kf.dcm())
+            self._rate_sum = [0.0, 0.0, 0.0]
+            self._rate_dt = 0.0
+        elif not stationary:
+            self._hold = None
+            self._hold_yaw = None
+        super().set_stationary(t, stationary)
+
+    def reset_heading(self, t: float, heading_rad: float, std_rad: float) -> None:
+        if not self.initialized:
+            return
+        kf = self.kf
+        yaw = aiding.yaw_of(kf.dcm())
+        d = wrap_pi(heading_rad - yaw)
+        # rotate the attitude about the navigation-frame down axis
+        kf.x.q = qnormalize(qmul(rotvec_to_quat(0.0, 0.0, d), kf.x.q))
+        P = kf.P
+        P[IA + 2, :] = 0.0
+        P[:, IA + 2] = 0.0
+        P[IA + 2, IA + 2] = std_rad * std_rad
+        if self._hold_yaw is not None:
+            self._hold_yaw = heading_rad
+        self.heading_known = std_rad < HEADING_UNKNOWN_RAD
+        self._event("ins.heading_reset", f"heading set to {math.degrees(heading_rad) % 360:.1f} deg (std {math.degrees(std_rad):.1f})")
+
+    def reset_to_gnss(self, meas: GnssMeasurement) -> None:
+        if not self.initialized:
+            return
+        kf = self.kf
+        x = kf.x
+        C = kf.dcm()
+        l_n = C @ np.asarray(self.p.antenna_lever_arm_m)
+        lat, lon, h = math.radians(meas.lat_deg), math.radians(meas.lon_deg), meas.alt_m
+        from navd.estimation.ins.earth import geodetic_add_ned
+
+        x.lat, x.lon, x.h = geodetic_add_ned(lat, lon, h, -l_n[0], -l_n[1], -l_n[2])
+        if meas.vel_enu_mps is not None and np.all(np.isfinite(np.asarray(meas.vel_enu_mps)[:2])):
+            ve = np.asarray(meas.vel_enu_mps, dtype=float)
+            x.v = (float(ve[1]), float(ve[0]), -float(ve[2]) if math.isfinite(ve[2]) else x.v[2])
+        P = kf.P
+        P[IP:IV + 3, :] = 0.0
+        P[:, IP:IV + 3] = 0.0
+        std = np.asarray(meas.pos_std_enu_m, dtype=float)
+        P[IP:IP + 3, IP:IP + 3] = np.diag((std[1] ** 2, std[0] ** 2, std[2] ** 2))
+        s = max(float(meas.vel_std_mps), self.p.gnss_vel_sigma_floor_mps)
+        P[IV:IV + 3, IV:IV + 3] = np.eye(3) * s * s
+        self._event("ins.reset_to_gnss", "position and velocity set to the GNSS fix")
+
+    # ------------------------------------------------------------ outputs
+    def vehicle_dcm(self) -> np.ndarray:
+        """C_nv: the vehicle frame (body corrected by the estimated mounting) to NED."""
+        x = self.kf.x
+        return self.kf.dcm() @ aiding.mount_dcm(x.mount[0], x.mount[1]).T
+
+    def solution(self) -> NavSolution:
+        kf = self.kf
+        x = kf.x
+        P = kf.P
+        lat, lon, h = math.degrees(x.lat), math.degrees(x.lon), x.h
+        pos = self.setup.origin.to_enu(lat, lon, h) if self.initialized else np.zeros(3)
+        Cnv = self.vehicle_dcm()
+        roll, pitch, yaw = dcm_to_euler(tuple(map(tuple, Cnv)))  # type: ignore[arg-type]
+        hrow = aiding.heading_row(kf.dcm())
+        pa = P[IA:IA + 3, IA:IA + 3]
+        hvar = float(hrow @ pa @ hrow) + float(P[IM + 1, IM + 1])
+        return NavSolution(
+            t=self.t,
+            pos_enu_m=pos,
+            vel_enu_mps=np.array((x.v[1], x.v[0], -x.v[2])),
+            roll_rad=roll,
+            pitch_rad=pitch,
+            heading_rad=yaw % (2 * math.pi),
+            pos_std_m=math.sqrt(max(0.5 * (P[IP, IP] + P[IP + 1, IP + 1]), 0.0)),
+            vel_std_mps=math.sqrt(max(0.5 * (P[IV, IV] + P[IV + 1, IV + 1]), 0.0)),
+            heading_std_rad=math.sqrt(max(hvar, 0.0)),
+            accel_bias_mps2=np.asarray(x.ba, dtype=float).copy(),
+            gyro_bias_radps=np.asarray(x.bg, dtype=float).copy(),
+            lat_deg=lat,
+            lon_deg=lon,
+            alt_m=h,
+            distance_m=self.distance_m,
+            extra=self.extra(),
+        )
+
+    def extra(self) -> dict[str, float]:
+        x = self.kf.x
+        P = self.kf.P
+        return {
+            "odo_scale": x.s_odo,
+            "mount_pitch_deg": math.degrees(x.mount[0]),
+            "mount_yaw_deg": math.degrees(x.mount[1]),
+            "gyro_scale_ppm_x": x.sg[0] * 1e6,
+            "gyro_scale_ppm_y": x.sg[1] * 1e6,
+            "gyro_scale_ppm_z": x.sg[2] * 1e6,
+            "accel_scale_ppm_x": x.sa[0] * 1e6,
+            "accel_scale_ppm_y": x.sa[1] * 1e6,
+            "accel_scale_ppm_z": x.sa[2] * 1e6,
+            "alt_std_m": math.sqrt(max(P[IP + 2, IP + 2], 0.0)),
+            "gyro_bias_std_degph": math.degrees(math.sqrt(max(P[IBG + 2, IBG + 2], 0.0))) * 3600.0,
+            "accel_bias_std_mps2": math.sqrt(max(P[IBA + 2, IBA + 2], 0.0)),
+            "odo_scale_std": math.sqrt(max(P[ISO, ISO], 0.0)),
+        }
+
+    def diagnostics(self) -> dict[str, Any]:
+        return {"test_ratios": dict(self.last_ratio), "counters": dict(self.counters), "updates": self.kf.n_updates, "states": NX}
+

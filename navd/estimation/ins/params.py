@@ -1,0 +1,132 @@
+"""Parameters of the INS filter (SI units), built from navd's configuration."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True)
+class InsParams:
+    # --- IMU noise (continuous-time densities, SI)
+    accel_vrw_mps_sqrts: float = 0.06 / 60.0  # velocity random walk, m/s/sqrt(s)
+    gyro_arw_rad_sqrts: float = 2.3 * DEG / 60.0  # angle random walk, rad/sqrt(s)
+    accel_bias_sigma_mps2: float = 2.9e-4  # Gauss-Markov steady-state sigma
+    gyro_bias_sigma_radps: float = 75.0 * DEG / 3600.0
+    accel_bias_tau_s: float = 300.0
+    gyro_bias_tau_s: float = 300.0
+    accel_scale_sigma: float = 2000e-6
+    gyro_scale_sigma: float = 2000e-6
+    accel_scale_tau_s: float = 3600.0
+    gyro_scale_tau_s: float = 3600.0
+    # initial (turn-on) uncertainty of the biases; the GM sigma is the in-run part
+    accel_bias_init_sigma_mps2: float = 0.05
+    gyro_bias_init_sigma_radps: float = 0.5 * DEG
+    accel_bias_limit_mps2: float = 1.0
+    gyro_bias_limit_radps: float = 0.15
+    scale_limit: float = 0.05
+    # --- aiding
+    nhc_sigma_mps: float = 0.1  # lateral and vertical vehicle velocity pseudo-measurement
+    nhc_rate_hz: float = 10.0
+    nhc_min_speed_mps: float = 1.0
+    nhc_max_yaw_rate_radps: float = 30.0 * DEG
+    odo_sigma_mps: float = 0.05
+    odo_scale_sigma: float = 0.02  # initial odometer scale-factor uncertainty
+    odo_scale_rw_per_sqrts: float = 1e-5
+    odo_lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # IMU -> wheel reference point (FRD)
+    odo_rate_hz: float = 10.0
+    antenna_lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # IMU -> antenna (FRD)
+    gnss_pos_sigma_floor_m: float = 0.3
+    gnss_vel_sigma_floor_mps: float = 0.1
+    gnss_pos_default_sigma_m: float = 3.0
+    gnss_vel_default_sigma_mps: float = 0.3
+    gnss_vel_delay_s: float = 0.0  # extra lag of the receiver velocity behind its position
+    use_gnss_velocity: bool = True
+    gate_sd: float = 5.0  # innovation gate (standard deviations) for GNSS
+    pseudo_gate_sd: float = 8.0  # gate for NHC / odometer
+    admission_s: float = 3.0  # seconds of continuous good fixes before GNSS is used
+    glitch_reset_s: float = 7.0  # reset to GNSS after this long of rejected fixes
+    max_h_std_m: float = 30.0  # fixes reporting more are not admitted
+    # --- standstill
+    zupt_sigma_mps: float = 0.02
+    zaru_sigma_radps: float = 0.002
+    heading_hold_sigma_rad: float = 0.05 * DEG
+    zupt_rate_hz: float = 5.0
+    still_window_s: float = 0.5
+    still_accel_std_mps2: float = 0.2
+    still_gyro_std_radps: float = 4.0 * DEG
+    still_max_speed_mps: float = 0.5
+    still_yaw_rate_radps: float = 0.5 * DEG  # |mean yaw rate over 0.2 s| above this ends a standstill
+    still_accel_change_mps2: float = 0.3  # change of the 0.2 s mean specific force that ends it
+    still_wheel_mps: float = 0.05
+    # --- mounting
+    estimate_mounting: bool = True
+    mount_sigma_rad: float = 1.0 * DEG
+    mount_rw_rad_sqrts: float = 1e-5
+    mount_coarse_s: float = 10.0  # seconds of straight GNSS-aided driving for the coarse mounting
+    # --- alignment
+    align_speed_mps: float = 3.0
+    align_heading_sigma_rad: float = 5.0 * DEG
+    align_level_sigma_rad: float = 1.0 * DEG
+    level_window_s: float = 1.0
+    # --- magnetometer (optional)
+    use_magnetometer: bool = False
+    mag_declination_rad: float = 0.0
+    mag_sigma_rad: float = 5.0 * DEG
+    mag_gate_sd: float = 3.0
+    # --- numerics
+    cov_interval_s: float = 0.02  # covariance propagation period (mechanisation runs every sample)
+    noise_scale: float = 1.0  # multiplies the IMU white-noise densities (vibration)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def params_from_config(cfg: Any) -> InsParams:
+    """Map a navd Config ([noise], [imu], [gnss], [ins]) to InsParams (SI)."""
+    n = cfg.noise
+    gnss = cfg.gnss
+    ins = getattr(cfg, "ins", None)
+    kw: dict[str, Any] = dict(
+        accel_vrw_mps_sqrts=n.accel_vrw_mps_sqrth / 60.0,
+        gyro_arw_rad_sqrts=n.gyro_arw_deg_sqrth * DEG / 60.0,
+        accel_bias_sigma_mps2=n.accel_bias_instability_mps2,
+        gyro_bias_sigma_radps=n.gyro_bias_instability_degph * DEG / 3600.0,
+        accel_bias_tau_s=n.accel_bias_tau_s,
+        gyro_bias_tau_s=n.gyro_bias_tau_s,
+        antenna_lever_arm_m=tuple(float(v) for v in gnss.antenna_lever_arm_m),
+    )
+    if ins is not None:
+        kw.update(
+            noise_scale=ins.noise_scale,
+            accel_scale_sigma=ins.accel_scale_ppm * 1e-6,
+            gyro_scale_sigma=ins.gyro_scale_ppm * 1e-6,
+            accel_scale_tau_s=ins.scale_tau_s,
+            gyro_scale_tau_s=ins.scale_tau_s,
+            accel_bias_init_sigma_mps2=ins.accel_bias_init_mps2,
+            gyro_bias_init_sigma_radps=ins.gyro_bias_init_degph * DEG / 3600.0,
+            gyro_bias_limit_radps=ins.gyro_bias_limit_degps * DEG,
+            accel_bias_limit_mps2=ins.accel_bias_limit_mps2,
+            nhc_sigma_mps=ins.nhc_sigma_mps,
+            nhc_rate_hz=ins.nhc_rate_hz,
+            nhc_min_speed_mps=ins.nhc_min_speed_mps,
+            nhc_max_yaw_rate_radps=ins.nhc_max_yaw_rate_degps * DEG,
+            odo_sigma_mps=ins.odo_sigma_mps,
+            odo_scale_sigma=ins.odo_scale_sigma,
+            odo_lever_arm_m=tuple(float(v) for v in ins.odo_lever_arm_m),
+            gnss_vel_delay_s=ins.gnss_vel_delay_s,
+            use_gnss_velocity=ins.use_gnss_velocity,
+            gate_sd=ins.gate_sd,
+            admission_s=ins.admission_s,
+            glitch_reset_s=ins.glitch_reset_s,
+            zupt_sigma_mps=ins.zupt_sigma_mps,
+            still_accel_std_mps2=ins.still_accel_std_mps2,
+            still_gyro_std_radps=ins.still_gyro_std_degps * DEG,
+            estimate_mounting=ins.estimate_mounting,
+            align_speed_mps=ins.align_speed_mps,
+            use_magnetometer=ins.use_magnetometer,
+            mag_declination_rad=ins.mag_declination_deg * DEG,
+            cov_interval_s=ins.cov_interval_s,
+        )
+    return InsParams(**kw)

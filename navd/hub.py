@@ -1,0 +1,174 @@
+"""Fan-out of driver output to the daemon's consumers, through bounded queues.
+
+Loop affinity: :meth:`Hub.publish` and :class:`Subscription` run on the event
+loop thread (drivers emit there).  :class:`ThreadSubscription` hands items to
+one worker thread (the recorder) through a ``queue.Queue``.
+
+Invariants:
+
+* ``publish`` never blocks and never awaits: a full subscriber queue drops the
+  *incoming* item for that subscriber only and counts it (``dropped``), so a
+  slow consumer never blocks a driver or another consumer;
+* every published item gets the next value of one global sequence counter
+  (``Envelope.seq``).  The daemon records that number as MCAP
+  ``Message.sequence``: ordering the engine's inputs by it reproduces the exact
+  order of ``Engine.push`` / ``Engine.advance_to`` calls (exact replay).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import queue
+from collections import deque
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True, slots=True)
+class Envelope:
+    """One published item: global sequence number, topic, log time [ns] and payload."""
+
+    seq: int
+    topic: str
+    t_ns: int
+    item: Any
+
+
+class Subscription:
+    """A bounded FIFO consumed on the event loop (``await get()`` or ``drain()``)."""
+
+    def __init__(self, name: str, maxsize: int, topics: Iterable[str] | None = None) -> None:
+        if maxsize < 1:
+            raise ValueError("maxsize must be >= 1")
+        self.name = name
+        self.maxsize = maxsize
+        self.topics = frozenset(topics) if topics is not None else None
+        self.delivered = 0
+        self.dropped = 0
+        self.high_water = 0
+        # seq numbers dropped since the last drain (the engine records them for replay)
+        self.dropped_seqs: list[int] = []
+        self._items: deque[Envelope] = deque()
+        self._waiter: asyncio.Future[None] | None = None
+
+    def wants(self, topic: str) -> bool:
+        return self.topics is None or topic in self.topics
+
+    def offer(self, env: Envelope) -> bool:
+        """Queue ``env``; False (and counted) if the queue is full."""
+        if len(self._items) >= self.maxsize:
+            self.dropped += 1
+            if len(self.dropped_seqs) < 100_000:
+                self.dropped_seqs.append(env.seq)
+            return False
+        self._items.append(env)
+        self.delivered += 1
+        self.high_water = max(self.high_water, len(self._items))
+        w = self._waiter
+        if w is not None and not w.done():
+            w.set_result(None)
+        return True
+
+    def drain(self) -> list[Envelope]:
+        """Everything queued, oldest first (non-blocking)."""
+        out = list(self._items)
+        self._items.clear()
+        return out
+
+    def take_dropped_seqs(self) -> list[int]:
+        out, self.dropped_seqs = self.dropped_seqs, []
+        return out
+
+    async def get(self) -> Envelope:
+        while not self._items:
+            self._waiter = asyncio.get_running_loop().create_future()
+            try:
+                await self._waiter
+            finally:
+                self._waiter = None
+        return self._items.popleft()
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def stats(self) -> dict[str, int]:
+        return {
+            "queued": len(self._items),
+            "delivered": self.delivered,
+            "dropped": self.dropped,
+            "high_water": self.high_water,
+            "maxsize": self.maxsize,
+        }
+
+
+class ThreadSubscription(Subscription):
+    """A bounded queue read by one worker thread (``queue.Queue``; ``None`` ends it)."""
+
+    def __init__(self, name: str, maxsize: int, topics: Iterable[str] | None = None) -> None:
+        super().__init__(name, maxsize, topics)
+        self.queue: queue.Queue[Envelope | None] = queue.Queue(maxsize=maxsize + 1)
+
+    def offer(self, env: Envelope) -> bool:
+        if self.queue.qsize() >= self.maxsize:
+            self.dropped += 1
+            return False
+        try:
+            self.queue.put_nowait(env)
+        except queue.Full:  # only the end marker slot is left
+            self.dropped += 1
+            return False
+        self.delivered += 1
+        self.high_water = max(self.high_water, self.queue.qsize())
+        return True
+
+    def close(self) -> None:
+        """Tell the worker to finish after the queued items (always fits: one slot is reserved)."""
+        self.queue.put(None)
+
+    def __len__(self) -> int:
+        return self.queue.qsize()
+
+    def stats(self) -> dict[str, int]:
+        s = super().stats()
+        s["queued"] = self.queue.qsize()
+        return s
+
+
+class Hub:
+    """Assigns sequence numbers and offers every item to the matching subscriptions."""
+
+    def __init__(self) -> None:
+        self._subs: list[Subscription] = []
+        self._seq = 0
+        self.published: dict[str, int] = {}
+
+    def subscribe(self, sub: Subscription) -> Subscription:
+        self._subs.append(sub)
+        return sub
+
+    def unsubscribe(self, sub: Subscription) -> None:
+        if sub in self._subs:
+            self._subs.remove(sub)
+
+    def next_seq(self) -> int:
+        self._seq += 1
+        return self._seq
+
+    def publish(self, topic: str, item: Any, t_ns: int) -> Envelope:
+        env = Envelope(self.next_seq(), topic, t_ns, item)
+        self.published[topic] = self.published.get(topic, 0) + 1
+        for sub in self._subs:
+            if sub.wants(topic):
+                sub.offer(env)
+        return env
+
+    @property
+    def seq(self) -> int:
+        return self._seq
+
+    def stats(self) -> dict[str, Any]:
+        return {
+            "published": dict(self.published),
+            "subscribers": {s.name: s.stats() for s in self._subs},
+        }

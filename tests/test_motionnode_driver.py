@@ -1,0 +1,288 @@
+"""Integration: the MotionNode emulator on a real pty (and TCP) read by the async driver."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import statistics
+from collections import Counter
+from collections.abc import Callable
+from typing import Any
+
+import pytest
+import serial
+
+from drivers.base import RawChunk
+from drivers.motionnode import MotionNodeDecoder, MotionNodeDriver, from_config
+from firmware_interface.emulator import Emulator, Faults
+from navd.config import Config
+from navd.samples import ImuSample
+
+RATE = 100.0
+# white-noise std per sample of the generated static device at 100 Hz (thesis Tables 3.1/3.2)
+SIGMA = [0.06 / 60 * 10, 0.057 / 60 * 10, 0.06 / 60 * 10,
+         *(math.radians(n / 60 * 10) for n in (1.94, 2.71, 2.16)), 0.2, 0.2, 0.2]
+
+
+def run_driver(emu: Emulator, driver: MotionNodeDriver, script: Callable[[Emulator], Any]) -> tuple[list[ImuSample], list[RawChunk]]:
+    samples: list[ImuSample] = []
+    chunks: list[RawChunk] = []
+
+    def emit(x: Any) -> None:
+        (chunks if isinstance(x, RawChunk) else samples).append(x)
+
+    async def main() -> None:
+        task = asyncio.create_task(driver.run(emit))
+        try:
+            await script(emu)
+        finally:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+
+    asyncio.run(main())
+    return samples, chunks
+
+
+def vec(s: ImuSample) -> list[float]:
+    return [*s.accel_mps2, *s.gyro_radps, *(s.mag_ut or [0.0, 0.0, 0.0])]
+
+
+def seq_offset(samples: list[ImuSample], history: dict[int, tuple[float, ...]]) -> int:
+    """Emulator sample number minus driver seq, from the samples that arrived bit-exact."""
+    by_val = {tuple(v): k for k, v in history.items()}
+    votes = Counter(by_val[tuple(vec(s))] - s.seq for s in samples if tuple(vec(s)) in by_val)
+    assert votes, "no sample matched the emulator's values"
+    return votes.most_common(1)[0][0]
+
+
+def corrupt_count(samples: list[ImuSample], history: dict[int, tuple[float, ...]], off: int, n_sigma: float) -> int:
+    bad = 0
+    for s in samples:
+        truth = history.get(s.seq + off)
+        if truth is None:
+            bad += 1  # a sample the emulator never sent at that place
+            continue
+        if any(abs(a - b) > n_sigma * sg for a, b, sg in zip(vec(s), truth, SIGMA, strict=True)):
+            bad += 1
+    return bad
+
+
+@pytest.fixture
+def static_emu() -> Any:
+    emus: list[Emulator] = []
+
+    def make(**kw: Any) -> Emulator:
+        kw.setdefault("keep_history", 20000)
+        e = Emulator("static", RATE, **kw)
+        e.start()
+        emus.append(e)
+        return e
+
+    yield make
+    for e in emus:
+        e.stop()
+
+
+def test_clean_stream_count_and_timestamp_jitter(static_emu: Any) -> None:
+    emu = static_emu()
+    drv = MotionNodeDriver(emu.url, "sdk", RATE)
+
+    async def script(e: Emulator) -> None:
+        await asyncio.sleep(3.5)
+
+    samples, chunks = run_driver(emu, drv, script)
+    assert drv.state() in ("ok", "silent")
+    ts = [s.t for s in samples]
+    assert ts == sorted(ts)
+    # count within 1 of rate x time over a 3 s window of the host timeline
+    t0 = ts[20]
+    n = sum(1 for t in ts if t0 <= t < t0 + 3.0)
+    assert abs(n - RATE * 3.0) <= 1, n
+    # no sample lost on a clean line
+    seqs = [s.seq for s in samples]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+    c = drv.counters()
+    assert c["bad_frames"] == 0 and c["resyncs"] == 0 and c["gaps"] == 0
+    # timestamp jitter vs arrival jitter (after the first 2 s the fit has converged)
+    late = [s for s in samples if s.t > ts[0] + 1.0]
+    dts = [b.t - a.t for a, b in zip(late, late[1:])]
+    arrivals = [ch.t_ns / 1e9 for ch in chunks if ch.t_ns / 1e9 > ts[0] + 1.0]
+    das = [b - a for a, b in zip(arrivals, arrivals[1:])]
+    sd_t, sd_a = statistics.pstdev(dts), statistics.pstdev(das)
+    print(f"\nclean 100 Hz: {n} samples in 3 s; timestamp interval std {sd_t * 1e3:.4f} ms, "
+          f"arrival interval std {sd_a * 1e3:.3f} ms, mean interval {statistics.mean(dts) * 1e3:.4f} ms")
+    assert sd_t < 1e-4
+    assert sd_a > sd_t
+    assert statistics.mean(dts) == pytest.approx(0.01, abs=2e-5)
+    # host timestamps sit just before the arrivals (on the navd timeline, not shifted by the hold)
+    first_arrival = chunks[0].t_ns / 1e9
+    assert -0.02 < samples[0].t - first_arrival < 0.0 + 1e-3
+
+    # replay: the recorded raw chunks through a fresh decoder give the very same samples
+    dec = MotionNodeDecoder("sdk", RATE)
+    replay: list[ImuSample] = []
+    for ch in chunks:
+        replay += dec.feed(ch.data, ch.t_ns / 1e9)
+    replay += dec.flush(chunks[-1].t_ns / 1e9)
+    assert replay[: len(samples)] == samples[: len(replay)]
+    assert abs(len(replay) - len(samples)) <= 3  # the live run was cancelled with a few samples held
+
+
+def test_flipped_bytes_arrival_and_plausibility(static_emu: Any) -> None:
+    emu = static_emu(faults=Faults(flip_prob=0.01, seed=11))
+    drv = MotionNodeDriver(emu.url, "sdk", RATE)
+
+    async def script(e: Emulator) -> None:
+        await asyncio.sleep(3.5)
+
+    samples, _ = run_driver(emu, drv, script)
+    history = dict(emu.history or [])
+    off = seq_offset(samples, history)
+    sent = [k for k in history if k >= samples[0].seq + off and k <= samples[-1].seq + off]
+    got = {s.seq + off for s in samples}
+    arrived = len(got & set(sent)) / len(sent)
+    c = drv.counters()
+    bad5 = corrupt_count(samples, history, off, 5.0)
+    bad3 = corrupt_count(samples, history, off, 3.0)
+    exact = sum(1 for s in samples if tuple(vec(s)) == history.get(s.seq + off))
+    print(f"\n1 % flipped bytes, live: {len(sent)} sent, {arrived:.2%} arrived, {emu.faults.counts['damaged_frames']} frames "
+          f"damaged, {c['header_repairs']} headers repaired, {c['bad_frames']} frames dropped, {c['channel_repairs']} "
+          f"channels repaired, {c['plausibility_rejects'] + c['suspect_drops']} samples rejected; corrupt > 5 sigma: {bad5}, "
+          f"> 3 sigma: {bad3}, bit-exact {exact}")
+    assert arrived >= 0.97
+    assert emu.faults.counts["damaged_frames"] > 50
+    assert c["header_repairs"] + c["bad_frames"] > 0  # framing damage seen and counted
+    assert c["channel_repairs"] > 0  # payload damage caught by the plausibility checks
+    assert bad5 <= 0.01 * len(samples)
+
+
+def test_undetectable_damage_slip_through_rate() -> None:
+    """The same fault model over 20,000 samples (deterministic bytes, no pty) to resolve 0.1 %."""
+    emu = Emulator("static", RATE, faults=Faults(flip_prob=0.01, seed=5))
+    dec = MotionNodeDecoder("sdk", RATE)
+    truth: dict[int, tuple[float, ...]] = {}
+    out: list[ImuSample] = []
+    n = 20000
+    for k in range(n):
+        frame, si = emu.encode_sample(k)
+        truth[k] = si
+        out += dec.feed(emu.faults.apply(frame), k / RATE + 0.002 + 0.001 * ((k * 7919) % 13) / 13)
+    out += dec.flush(n / RATE + 1.0)
+    assert [s.seq for s in out] == sorted({s.seq for s in out})  # in order, no duplicates
+    bad5 = corrupt_count(out, truth, 0, 5.0)
+    c = dec.counters()
+    print(f"\n1 % flipped bytes, 20,000 samples: {len(out) / n:.2%} arrived, corrupt > 5 sigma {bad5} "
+          f"({bad5 / n:.3%}), > 3 sigma {corrupt_count(out, truth, 0, 3.0)}, repairs {c['channel_repairs']}")
+    assert len(out) / n >= 0.97
+    assert bad5 / n < 0.001
+
+
+def test_unplug_replug_survived_with_gap_reported(static_emu: Any) -> None:
+    emu = static_emu()
+    drv = MotionNodeDriver(emu.url, "sdk", RATE, backoff_initial_s=0.05, backoff_max_s=0.2)
+    marks: dict[str, float] = {}
+
+    async def script(e: Emulator) -> None:
+        await asyncio.sleep(1.2)
+        marks["sent_before"] = e.samples_sent
+        e.unplug()
+        await asyncio.sleep(0.1)
+        marks["state"] = 1.0 if drv.state() == "disconnected" else 0.0
+        await asyncio.sleep(0.6)
+        e.replug()
+        await asyncio.sleep(1.5)
+
+    samples, _ = run_driver(emu, drv, script)
+    c = drv.counters()
+    assert marks["state"] == 1.0
+    assert c["reconnects"] == 1 and len(drv.gap_log) == 1
+    lost_at, back_at = drv.gap_log[0]
+    assert 0.6 < back_at - lost_at < 1.5
+    # every sample sent before the unplug was delivered (the held ones flushed at the disconnect)
+    history = dict(emu.history or [])
+    off = seq_offset(samples, history)
+    before = [s for s in samples if s.seq + off < marks["sent_before"]]
+    assert len(before) >= marks["sent_before"] - samples[0].seq - off - 1
+    # the gap shows in seq and in time, and both agree with the outage
+    jumps = [(a, b) for a, b in zip(samples, samples[1:]) if b.seq - a.seq > 1]
+    assert len(jumps) == 1
+    a, b = jumps[0]
+    assert b.t - a.t == pytest.approx((b.seq - a.seq) / RATE, abs=0.03)
+    assert 0.6 < b.t - a.t < 1.6
+    assert c["missing_samples"] == b.seq - a.seq - 1
+    assert [s.t for s in samples] == sorted(s.t for s in samples)
+
+
+def test_exclusive_open(static_emu: Any) -> None:
+    emu = static_emu()
+    first = serial.serial_for_url(emu.url, exclusive=True)
+    try:
+        with pytest.raises(serial.SerialException):
+            serial.serial_for_url(emu.url, exclusive=True)
+    finally:
+        first.close()
+
+
+def test_tcp_motion_service_with_console() -> None:
+    emu = Emulator("static", RATE, transport="tcp", port=0, console_port=0)
+    url = emu.start()
+    try:
+        drv = MotionNodeDriver(url, "sdk", 200.0, console_url=f"socket://127.0.0.1:{emu.console_port}", accel_range_g=2)
+
+        async def script(e: Emulator) -> None:
+            await asyncio.sleep(1.5)
+
+        samples, chunks = run_driver(emu, drv, script)
+    finally:
+        emu.stop()
+    assert emu.rate_hz == 200.0 and emu.gselect == 2  # configured through the Lua console
+    assert len(samples) > 150
+    assert drv.counters()["xml"] >= 2  # identity + device list
+    assert statistics.mean(s.accel_mps2[2] for s in samples) == pytest.approx(9.81, abs=0.05)
+
+
+def test_configurable_format_uses_the_device_clock(static_emu: Any) -> None:
+    emu = static_emu(fmt="configurable")
+    drv = MotionNodeDriver(emu.url, "sdk", RATE, fmt="configurable")
+
+    async def script(e: Emulator) -> None:
+        await asyncio.sleep(1.5)
+
+    samples, _ = run_driver(emu, drv, script)
+    assert emu.channels == ["a", "m", "g", "timestamp"]
+    assert len(samples) > 100
+    assert all(s.t_device is not None for s in samples)
+    dts = [b.t - a.t for a, b in zip(samples[20:], samples[21:])]
+    assert statistics.mean(dts) == pytest.approx(0.01, abs=1e-4)
+
+
+@pytest.mark.parametrize("inferred", [False, True])
+def test_legacy_serial_handshake_and_packets(inferred: bool) -> None:
+    emu = Emulator("static", RATE, "legacy-serial", legacy_version=10, legacy_inferred_channels=inferred)
+    emu.start()
+    try:
+        drv = MotionNodeDriver(emu.url, "legacy-serial", RATE, legacy_inferred_channels=inferred)
+
+        async def script(e: Emulator) -> None:
+            await asyncio.sleep(1.5)
+
+        samples, _ = run_driver(emu, drv, script)
+    finally:
+        emu.stop()
+    assert emu.streaming  # started by the driver's start command
+    assert len(samples) > 80
+    az = statistics.mean(s.accel_mps2[2] for s in samples)
+    assert az == pytest.approx(9.81, abs=0.05)  # 12-bit counts, +/-2 g nominal scale
+    if inferred:
+        assert all(s.mag_ut is not None for s in samples)
+        assert statistics.mean(s.mag_ut[2] for s in samples if s.mag_ut) == pytest.approx(-48.0, abs=0.5)
+    else:
+        assert all(s.mag_ut is None and s.gyro_radps == [0.0, 0.0, 0.0] for s in samples)
+
+
+def test_driver_from_config() -> None:
+    drv = from_config(Config())
+    assert drv.url == "/dev/motionnode" and drv.protocol == "sdk" and drv.rate_hz == 100.0
+    assert drv.state() == "connecting"

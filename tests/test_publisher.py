@@ -1,0 +1,135 @@
+"""navd.publisher + navd.client over real Zenoh sessions on loopback."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import pytest
+
+from navd.client import NavClient
+from navd.config import ConfigError, from_dict
+from navd.publisher import Publisher, zenoh_config
+from navd.samples import Diagnostics, Event, NavState, NavStd
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def state(t: float) -> NavState:
+    return NavState(t=t, mode="navigating", filter="test", lat_deg=48.1, lon_deg=11.5, alt_m=520.0,
+                    vel_enu_mps=[1.0, 2.0, 0.0], speed_mps=2.236, heading_deg=26.6, roll_deg=0.1,
+                    pitch_deg=-0.2, distance_m=10.0, std=NavStd(position_m=1.5, velocity_mps=0.1, heading_deg=2.0))
+
+
+def wait_for(cond, timeout: float = 3.0) -> bool:  # type: ignore[no-untyped-def]
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_put_query_liveliness_and_close() -> None:
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    pub = Publisher(from_dict({"vehicle": {"id": "test-car"}, "publisher": {"listen": [ep]}}))
+    pub.open()
+    try:
+        with NavClient(ep, vehicle="test-car") as c:
+            got: list[NavState] = []
+            events: list[tuple[str, Event]] = []
+            alive: list[tuple[str, bool]] = []
+            c.subscribe_state(got.append)
+            c.subscribe("events", lambda v, e: events.append((v, e)))
+            c.subscribe_alive(lambda v, a: alive.append((v, a)))
+            time.sleep(0.3)
+            assert c.latest_state(timeout_s=1.0) is None  # nothing published yet: zero replies
+            for i in range(5):
+                pub.put("state", state(100.0 + i))
+            pub.put("events", Event(t=1.0, kind="gnss.lost", detail="x"))
+            pub.put("diagnostics", Diagnostics(t=2.0, devices={"imu": {"state": "ok"}}))
+            assert wait_for(lambda: len(got) == 5)
+            assert [s.t for s in got] == [100.0, 101.0, 102.0, 103.0, 104.0]
+            assert got[0] == state(100.0)  # JSON round trip is lossless
+            assert wait_for(lambda: len(events) == 1) and events[0][0] == "test-car"
+            latest = c.latest_state()
+            assert latest is not None and latest.t == 104.0
+            diag = c.latest("diagnostics")
+            assert diag["test-car"].devices == {"imu": {"state": "ok"}}
+            assert c.alive() == ["test-car"]
+            assert wait_for(lambda: ("test-car", True) in alive)
+            assert pub.puts["state"] == 5 and pub.queries >= 2
+            pub.close()
+            assert wait_for(lambda: ("test-car", False) in alive), alive
+            assert c.alive() == []
+    finally:
+        pub.close()
+
+
+def test_encoding_carries_schema_name() -> None:
+    import zenoh
+
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    pub = Publisher(from_dict({"publisher": {"listen": [ep]}}))
+    pub.open()
+    try:
+        with NavClient(ep) as c:
+            encs: list[str] = []
+            done = threading.Event()
+
+            def cb(s: zenoh.Sample) -> None:
+                encs.append(str(s.encoding))
+                done.set()
+
+            c._subs.append(c.session.declare_subscriber("navd/car-1/state", cb))
+            time.sleep(0.3)
+            pub.put("state", state(1.0))
+            assert done.wait(3)
+            assert encs[0] == "application/json;navd.NavState"
+    finally:
+        pub.close()
+
+
+def test_zenoh_table_is_passed_through_and_checked() -> None:
+    port = free_port()
+    # the [zenoh] table overrides navd's defaults leaf by leaf
+    cfg = from_dict({"zenoh": {"listen": {"endpoints": [f"tcp/127.0.0.1:{port}"]}, "scouting": {"delay": 100}}})
+    zc = zenoh_config(cfg)
+    assert f"127.0.0.1:{port}" in zc.get_json("listen/endpoints")
+    assert zc.get_json("scouting/multicast/enabled") == "false"
+    assert zc.get_json("scouting/gossip/enabled") == "false"
+    assert "true" in zc.get_json("timestamping/enabled")
+    assert zc.get_json("mode") == '"peer"'
+    pub = Publisher(cfg)
+    pub.open()
+    try:
+        with NavClient(f"tcp/127.0.0.1:{port}") as c:
+            time.sleep(0.2)
+            assert c.alive() == ["car-1"]
+    finally:
+        pub.close()
+    with pytest.raises(ConfigError, match=r"\[zenoh\] scouting.multicast.enabld"):
+        zenoh_config(from_dict({"zenoh": {"scouting": {"multicast": {"enabld": False}}}}))
+    with pytest.raises(ConfigError, match=r"\[zenoh\] mode"):
+        zenoh_config(from_dict({"zenoh": {"mode": "pear"}}))
+
+
+def test_busy_port_is_a_clear_config_error() -> None:
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    a = Publisher(from_dict({"publisher": {"listen": [ep]}}))
+    a.open()
+    try:
+        b = Publisher(from_dict({"publisher": {"listen": [ep]}}))
+        with pytest.raises(ConfigError, match="cannot open Zenoh session"):
+            b.open()
+        b.close()
+    finally:
+        a.close()
