@@ -65,6 +65,7 @@ class Plausibility:
     warmup: int = 20
     max_bad_channels: int = 3
     repair: bool = True  # False: drop every sample with a bad channel
+    spike: bool = True  # the spike test (range checks always run); off where the link is checksummed (TCP)
 
 
 @dataclass
@@ -110,7 +111,10 @@ class MotionNodeDecoder:
         self._clock = ClockUnwrapper(modulus=2.0**24 / rate_hz)  # float32 seconds lose 1-sample precision there
         self._index = 0
         self._x_offset = 0.0
-        self._lat = 0.0
+        self._lat = 0.0  # mean arrival latency above the envelope [s]
+        self._jit = 0.0  # mean |latency - mean| [s]
+        self._gap_est: int | None = None  # frames lost in dropped bytes, not yet settled
+        self._blk_min, self._blk_n = float("inf"), 0  # lowest residual over the last second
         self._pending: deque[_Cand] = deque()
         self._rx_total = 0
         self._chunks: deque[tuple[int, float]] = deque()  # (stream offset after the chunk, its arrival time)
@@ -195,8 +199,12 @@ class MotionNodeDecoder:
         elif isinstance(it, sdk.SensorMessage | sdk.RawMessage | sdk.ConfigurableMessage | sdk.PreviewMessage):
             el = self._pick(it.elements)
             if el is None:
+                # one message per sample period carries every device: ours is missing (damaged key)
+                self._index += 1
+                self.c["missing_samples"] += 1
                 return
             t_dev = None
+            vals: tuple[float, ...] | None
             if isinstance(el, sdk.SensorElement):
                 vals = el.values
             elif isinstance(el, sdk.RawElement):
@@ -246,16 +254,37 @@ class MotionNodeDecoder:
         return vals, t_dev
 
     def _dropped(self, frames: int, suspect_last: bool) -> None:
-        self._index += frames
-        self.c["gaps"] += 1
-        self.c["missing_samples"] += frames
+        # how many samples the dropped bytes stood for is settled at the next sample (bytes + time)
+        self._gap_est = (self._gap_est or 0) + frames
         if suspect_last and self._pending:
             # bytes went missing right after this frame: it was likely cut or shifted
             self._pending.pop()
             self.c["suspect_drops"] += 1
 
+    def _settle_gap(self, t_arr: float, counted: bool) -> None:
+        """Samples lost in a dropped stretch: the byte estimate, unless the arrival time clearly says
+        otherwise (garbage is not a lost frame; a long burst may be more than one), and only while
+        the arrival jitter is small against the sample period."""
+        est = self._gap_est or 0
+        self._gap_est = None
+        k = est
+        T = self.period_s
+        if counted and self.timebase.offset is not None and self._jit < 0.4 * T:
+            def miss(j: int) -> float:
+                return abs(self.timebase.residual((self._index + j) * T + self._x_offset, t_arr) - self._lat)
+
+            best = min(range(0, est + 2), key=miss)
+            if miss(est) > 0.6 * T and miss(best) < 0.4 * T:
+                k = best
+        if k:
+            self._index += k
+            self.c["gaps"] += 1
+            self.c["missing_samples"] += k
+
     # ------------------------------------------------------------ timing + plausibility
     def _sample(self, v: list[float], t_arr: float, t_dev: float | None, has_mag: bool, out: list[ImuSample]) -> None:
+        if self._gap_est is not None:
+            self._settle_gap(t_arr, t_dev is None)
         seq = self._index
         self._index += 1
         x = (t_dev if t_dev is not None else seq * self.period_s) + self._x_offset
@@ -276,7 +305,23 @@ class MotionNodeDecoder:
             self._past.clear()
             self.timebase.rebase()
         elif self.timebase.offset is not None:
+            self._jit += 0.01 * (abs(r - self._lat) - self._jit)
             self._lat += 0.01 * (max(0.0, r) - self._lat)
+            if t_dev is None:
+                # a whole second arriving late by most of a period: samples were lost unseen
+                # (an under-counted dropped stretch); renumber instead of bending the clock fit
+                self._blk_min = min(self._blk_min, r)
+                self._blk_n += 1
+                if self._blk_n >= self.rate_hz:
+                    k = int(round(self._blk_min / self.period_s)) if self._blk_min > 0.6 * self.period_s else 0
+                    if k and self._jit < 0.4 * self.period_s:
+                        self._index += k
+                        seq += k
+                        x += k * self.period_s
+                        self.c["gaps"] += 1
+                        self.c["missing_samples"] += k
+                        self.timebase.rebase()
+                    self._blk_min, self._blk_n = float("inf"), 0
         t = self.timebase.update(x, t_arr)
         self._pending.append(_Cand(seq, t, v, t_dev, has_mag))
         if len(self._pending) >= 3:
@@ -305,7 +350,7 @@ class MotionNodeDecoder:
                     break
                 v[i] = med
                 bad += 1
-            elif med is not None:
+            elif med is not None and p.spike:
                 dev = abs(x - med)
                 # the neighbours' own spread keeps real vibration (30-40 Hz in a car) from looking like spikes
                 srt = sorted(col)
@@ -386,7 +431,8 @@ class MotionNodeDriver:
         self.backoff_initial_s = backoff_initial_s
         self.backoff_max_s = backoff_max_s
         self.exclusive = exclusive
-        pl = plausibility or Plausibility(accel_max_mps2=accel_range_g * 1.6 * 9.80665)
+        pl = plausibility or Plausibility(accel_max_mps2=accel_range_g * 1.6 * 9.80665,
+                                          spike=spike_test_enabled("auto", url))
         self.channels = ["a", "m", "g", "timestamp"]
         self.decoder = MotionNodeDecoder(
             protocol, rate_hz, fmt, node_key=node_key, channels=self.channels, gap_threshold_s=gap_threshold_s,
@@ -589,8 +635,17 @@ def from_config(config: Any) -> MotionNodeDriver:
         plausibility=Plausibility(
             accel_max_mps2=getattr(imu, "accel_range_g", 8) * 1.6 * 9.80665,
             repair=getattr(imu, "repair_outliers", True),
+            spike=spike_test_enabled(getattr(imu, "spike_test", "auto"), imu.url),
         ),
     )
+
+
+def spike_test_enabled(setting: str, url: str) -> bool:
+    """``auto``: on for serial lines (bytes can be damaged undetected), off for ``socket://`` (TCP checksums
+    every segment, and the test would only cost: it repairs ~0.5 % of samples of real car vibration)."""
+    if setting == "auto":
+        return not url.startswith("socket://")
+    return setting == "on"
 
 
 def decoder_from_config(config: Any) -> MotionNodeDecoder:

@@ -293,9 +293,9 @@ class Emulator:
             sensor = list(_F9.unpack(_F9.pack(*sensor)))
             frame = sdk.encode_frame(sdk.SENSOR_ELEMENT.pack(key, *sensor))
         elif self.fmt == "raw":
-            counts = sensor_to_raw(sensor)
-            sensor = list(raw_to_sensor(counts))
-            frame = sdk.encode_frame(sdk.RAW_ELEMENT.pack(key, *counts))
+            rc = sensor_to_raw(sensor)
+            sensor = list(raw_to_sensor(rc))
+            frame = sdk.encode_frame(sdk.RAW_ELEMENT.pack(key, *rc))
         elif self.fmt == "preview":
             q = (1.0, 0.0, 0.0, 0.0)
             la = (sensor[0], sensor[1], sensor[2] - 1.0)
@@ -378,8 +378,8 @@ class Emulator:
 
     def _pty_loop(self) -> None:
         k = 0
-        period = 1.0 / self.rate_hz
         while not self._stop.is_set():
+            period = 1.0 / self.rate_hz  # the console may change it (node.set_time_step)
             deadline = self._t0 + (k - self._k0) * period
             now = time.monotonic()
             wait = deadline - now

@@ -30,14 +30,11 @@ from firmware_interface.sdk import (
     FORMATS,
     MAX_CONFIGURABLE_CHANNELS,
     MAX_MESSAGE_LENGTH,
-    RAW_ELEMENT,
-    SENSOR_ELEMENT,
     XML_MAGIC,
     CodecError,
     ConfigurableMessage,
     Message,
     PreviewElement,
-    PreviewMessage,
     RawElement,
     RawMessage,
     SensorElement,
@@ -49,6 +46,8 @@ from firmware_interface.sdk import (
 
 _NEED_MORE = -1
 _U32 = struct.Struct("<I")
+# whole frames (4-byte length skipped) for the bulk path over runs of regular frames
+_RUN = {"sensor": struct.Struct("<4xI9f"), "raw": struct.Struct("<4xI9h")}
 
 
 @dataclass(frozen=True, slots=True)
@@ -144,28 +143,33 @@ class SdkStreamDecoder:
         return out
 
     def _fast(self, buf: bytearray, pos: int, n: int, out: list[Message | Dropped], hdr: bytes) -> int:
-        """Runs of regular single-element frames: two ``startswith`` and one unpack per frame."""
+        """Runs of regular single-element frames: one ``startswith`` per frame, one ``iter_unpack`` per run."""
         s = self._stride
         starts = buf.startswith
         emitted = 0
         ends = self.ends
         base = self._base
-        if self.fmt == "sensor":
-            unpack = SENSOR_ELEMENT.unpack_from
-            while pos + s + 8 <= n and starts(hdr, pos) and starts(hdr, pos + s):
-                t = unpack(buf, pos + 4)
-                out.append(SensorMessage((SensorElement(t[0], t[1:]),)))
-                pos += s
-                ends.append(base + pos)
-                emitted += 1
-        elif self.fmt == "raw":
-            unpack = RAW_ELEMENT.unpack_from
-            while pos + s + 8 <= n and starts(hdr, pos) and starts(hdr, pos + s):
-                t = unpack(buf, pos + 4)
-                out.append(RawMessage((RawElement(t[0], t[1:]),)))
-                pos += s
-                ends.append(base + pos)
-                emitted += 1
+        # length of the run: every header in it, and the one after its last frame, is the learned one
+        m = 0
+        p = pos
+        while p + s + 8 <= n and starts(hdr, p + s):
+            if m == 0 and not starts(hdr, p):
+                break
+            m += 1
+            p += s
+        if not m:
+            return pos
+        run = _RUN.get(self.fmt)
+        if run is None:
+            return pos
+        with memoryview(buf) as mv:
+            if self.fmt == "sensor":
+                out.extend([SensorMessage((SensorElement(t[0], t[1:]),)) for t in run.iter_unpack(mv[pos:p])])
+            else:
+                out.extend([RawMessage((RawElement(t[0], t[1:]),)) for t in run.iter_unpack(mv[pos:p])])
+        ends.extend(range(base + pos + s, base + p + 1, s))
+        emitted = m
+        pos = p
         self.c["frames"] += emitted
         return pos
 
@@ -189,12 +193,11 @@ class SdkStreamDecoder:
             if diff == 1:
                 return -3, "repair"
         length = int.from_bytes(buf[pos:pos + 4], "big")
-        if buf.startswith(XML_MAGIC[:4], pos + 4):
-            if 5 <= length <= self.max_length:
-                if n - pos < 9:
-                    return -2, ""
-                if buf[pos + 8] == XML_MAGIC[4]:
-                    return length, ""
+        if buf.startswith(XML_MAGIC[:4], pos + 4) and 5 <= length <= self.max_length:
+            if n - pos < 9:
+                return -2, ""
+            if buf[pos + 8] == XML_MAGIC[4]:
+                return length, ""
         reason = self._binary_reason(buf, pos, length, repair)
         if not reason:
             return length, ""
@@ -286,9 +289,8 @@ class SdkStreamDecoder:
         for e in msg.elements:
             if e.key > 0xFFFF:
                 return None
-        if isinstance(msg, ConfigurableMessage):
-            if any(len(e.values) > MAX_CONFIGURABLE_CHANNELS for e in msg.elements):
-                return None
+        if isinstance(msg, ConfigurableMessage) and any(len(e.values) > MAX_CONFIGURABLE_CHANNELS for e in msg.elements):
+            return None
         return msg
 
     def _emit(self, msg: Message, buf: bytearray, pos: int, length: int, out: list[Message | Dropped]) -> None:

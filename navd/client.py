@@ -70,7 +70,7 @@ class NavClient:
 
         def on_sample(s: Any) -> None:
             try:
-                msg = decode(cls, s.payload.to_bytes())
+                msg: Any = decode(cls, s.payload.to_bytes())
             except Exception as e:  # a bad payload from a foreign publisher: skip it
                 log.debug("bad %s payload: %s", what, e)
                 return

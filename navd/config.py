@@ -69,6 +69,10 @@ class ImuConfig:
     repair_outliers: bool = spec(
         doc="replace a single implausible channel (range / spike test) with the median of its neighbours; "
         "false: drop the whole sample", default=True)
+    spike_test: str = spec(
+        doc="per-channel spike test against undetectable byte damage: auto = on for serial lines, off for "
+        "socket:// (TCP is checksummed; on real vibration the test alters ~0.5 % of samples)",
+        choices=("auto", "on", "off"), default="auto")
     legacy_inferred_channels: bool = spec(
         doc="protocol legacy-serial: also decode gyro and magnetometer from the INFERRED packet layout "
         "(false: accelerometer only, the documented part)", default=False)

@@ -30,6 +30,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import queue
 import signal
 import sys
 import threading
@@ -88,8 +89,7 @@ def build_drivers(config: Config) -> list[Driver]:
     if config.can.enabled:
         from drivers import can_odometry
 
-        out.append(can_odometry.from_config(config) if hasattr(can_odometry, "from_config")
-                   else can_odometry.CanOdometryDriver(config.can))
+        out.append(can_odometry.driver_from_config(config))
     return out
 
 
@@ -167,9 +167,10 @@ class RecorderThread(threading.Thread):
         m = self.manager
         try:
             while True:
+                env: Envelope | None | bool
                 try:
                     env = q.get(timeout=0.2)
-                except Exception:  # queue.Empty: idle, flush on time
+                except queue.Empty:  # idle: flush on time
                     env = False
                 if self.reopen_requested.is_set():
                     self.reopen_requested.clear()
@@ -417,6 +418,7 @@ class Daemon:
         loop = asyncio.get_running_loop()
         self.started_at = time.monotonic()
         self.notifier.status("starting")
+        recovered: list[Path] = []
         if self.config.recording.enabled:
 
             def on_event(kind: str, detail: str, data: dict[str, Any]) -> None:
@@ -424,9 +426,6 @@ class Daemon:
 
             self.manager = RecordingManager(self.config, self.record_dir, on_event=on_event, metadata=self.metadata)
             recovered = self.manager.recover_parts()
-            for p in recovered:
-                self._output(Event(t=host_time_s(), kind="recording.recovered",
-                                   detail=f"recovered {p.name} left by an unclean exit", data={"file": str(p)}))
             self.manager.enforce_cap()
             self.manager.open()
             sub = ThreadSubscription("recorder", 50000)
@@ -443,6 +442,9 @@ class Daemon:
                 topics.add("/imu")
             self.pub_sub = self.hub.subscribe(Subscription("publisher", 2000, topics))
             self._tasks.append(loop.create_task(self._publish_task(), name="publisher"))
+        for p in recovered:  # now recorded and published
+            self._output(Event(t=host_time_s(), kind="recording.recovered",
+                               detail=f"recovered {p.name} left by an unclean exit", data={"file": str(p)}))
         for d in self.drivers:
             record_decoder_flushes(d, self.hub.publish)
             self._tasks.append(loop.create_task(self._run_driver(d), name=f"driver:{d.name}"))
@@ -488,7 +490,7 @@ class Daemon:
         """Start, wait for ``stop`` (or SIGTERM/SIGINT), stop; returns the exit code."""
         loop = asyncio.get_running_loop()
         self.stop_event = stop or asyncio.Event()
-        installed: list[int] = []
+        installed: list[signal.Signals] = []
         if handle_signals and threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGTERM, signal.SIGINT):
                 loop.add_signal_handler(sig, self.stop_event.set)

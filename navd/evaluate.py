@@ -216,7 +216,13 @@ class FilterResult:
 
     @property
     def realtime_factor(self) -> float | None:
+        """Seconds of data per second of wall time (main run + outage runs counted together)."""
         return self.data_s / self.wall_s if self.wall_s > 0 else None
+
+    @property
+    def realtime_factor_cpu(self) -> float | None:
+        """The same per CPU second of the filter's process: stable on a loaded machine."""
+        return self.data_s / self.cpu_s if self.cpu_s > 0 else None
 
 
 def _default_engine(config: Config, name: str) -> Any:
@@ -315,7 +321,9 @@ def run_filter(
         m = score_window(tr, inputs.reference, o.start_s, o.end_s)
         g = score_window(main, inputs.reference, o.start_s, o.end_s)
         cases.append(Case(name, o, m, g, w, tr.window(o.start_s, o.end_s)))
-    return FilterResult(name, cases, main, wall, cpu, t_stop - inputs.t_start_s, main_sink.modes)
+    # data processed: the main run plus every outage run (each forked run covers its outage)
+    data_s = (t_stop - inputs.t_start_s) + sum(o.length_s for o in windows)
+    return FilterResult(name, cases, main, wall, cpu, data_s, main_sink.modes)
 
 
 # --------------------------------------------------------------------------- the study
@@ -493,7 +501,7 @@ def summary_rows(study: Study, group: str, length_s: float) -> list[list[str]]:
         ("horizontal error max, m (worst)", lambda s, g: _f(s["pos_max_m"])),
         ("horizontal error at end, m (median)", lambda s, g: _f(s["pos_end_m_median"])),
         ("drift, % of distance (median)", lambda s, g: _f(s["drift_pct_median"])),
-        ("heading RMSE vs course, deg", lambda s, g: _f(s["heading_rmse_deg"])),
+        ("heading RMSE, deg (vs reference heading, else its course)", lambda s, g: _f(s["heading_rmse_deg"])),
         ("inside 3 sigma, position / velocity, %", lambda s, g: _pair(
             None if s["sigma3_coverage"] is None else 100 * s["sigma3_coverage"],
             None if s["sigma3_coverage_vel"] is None else 100 * s["sigma3_coverage_vel"], ".0f")),
@@ -507,6 +515,43 @@ def summary_rows(study: Study, group: str, length_s: float) -> list[list[str]]:
     for label, fn in rows:
         out.append([label] + [fn(*sums[f]) if study.results[f].error is None else "failed" for f in study.filters])
     return out
+
+
+def format_plan(inputs: Inputs, windows: Sequence[Outage]) -> str:
+    """The outage windows, one per line (``--dry-run``)."""
+    nav = navigation_start(inputs)
+    lines = [
+        f"{Path(inputs.path).name}: {inputs.t_end_s - inputs.t_start_s:.1f} s with reference; navigation start "
+        + ("unknown (the reference never exceeds the heading speed)" if nav is None else f"at {inputs.rel(nav):g} s"),
+        "| group | length (s) | start (s) | end (s) |",
+        "|---|---|---|---|",
+    ]
+    for o in windows:
+        lines.append(f"| {o.group} | {o.length_s:g} | {inputs.rel(o.start_s):g} | {inputs.rel(o.end_s):g} |")
+    return "\n".join(lines) + "\n"
+
+
+def headline_rows(study: Study) -> list[list[str]]:
+    """Per outage set: velocity RMSE, RMS of the max horizontal error (KF-GINS) and the median end error."""
+    rows = []
+    for group, length, windows in study.groups():
+        label = f"{length:g} s {group} ({len(windows)})"
+        sums = {f: summarize([c.metrics.to_dict() for c in study.cases(group, length, f)]) for f in study.filters}
+        for key, what in (("vel_rmse_kmh", "velocity RMSE, km/h"), ("pos_max_m_rms", "max horizontal error, m (RMS)"),
+                          ("pos_end_m_median", "horizontal error at end, m (median)")):
+            rows.append([label, what] + [
+                "failed" if study.results[f].error else _f(sums[f][key]) for f in study.filters])
+            label = ""
+    inp = study.inputs
+    full = {}
+    for f in study.filters:
+        r = study.results[f]
+        full[f] = None if r.main is None or not len(r.main) else score_window(r.main, inp.reference, inp.t_start_s, inp.t_end_s)
+    for i, (key, what) in enumerate((("vel_rmse_kmh", "velocity RMSE, km/h"), ("pos_rmse_m", "horizontal RMSE, m"))):
+        rows.append(["with GNSS, main run" if i == 0 else "", what] + [
+            "failed" if study.results[f].error else _f(None if full[f] is None else getattr(full[f], key), ".2f")
+            for f in study.filters])
+    return rows
 
 
 def format_tables(study: Study) -> str:
@@ -534,15 +579,17 @@ def format_tables(study: Study) -> str:
         lines += _table(header, rows)
         lines += ["", "Over these outages:", ""]
         lines += _table(["metric"] + study.filters, summary_rows(study, group, length))
+    lines += ["", "### Summary of all outage sets", ""]
+    lines += _table(["outages", "metric"] + study.filters, headline_rows(study))
     lines += ["", "### Run time", ""]
     rows = []
     for f in study.filters:
         r = study.results[f]
         if r.error:
-            rows.append([f, "failed: " + r.error[:60], "-", "-"])
+            rows.append([f, "failed: " + r.error[:60], "-", "-", "-"])
         else:
-            rows.append([f, _f(r.wall_s, ".1f"), _f(r.cpu_s, ".1f"), _f(r.realtime_factor, ".1f")])
-    lines += _table(["filter", "wall s", "cpu s", "x real time (main run)"], rows)
+            rows.append([f, _f(r.wall_s, ".1f"), _f(r.cpu_s, ".1f"), _f(r.data_s, ".0f"), _f(r.realtime_factor_cpu, ".0f")])
+    lines += _table(["filter", "wall s", "CPU s", "data s", "x real time per CPU s"], rows)
     goals = goals_check(study)
     if goals["lines"]:
         lines += ["", "### Goals", ""] + [f"- {g}" for g in goals["lines"]]
@@ -606,6 +653,7 @@ def to_json(study: Study) -> dict[str, Any]:
             "cpu_s": r.cpu_s,
             "data_s": r.data_s,
             "realtime_factor": r.realtime_factor,
+            "realtime_factor_cpu": r.realtime_factor_cpu,
             "modes": r.modes,
         }
         if r.main is not None and len(r.main):

@@ -196,10 +196,8 @@ class RecordingManager:
             self._stop(e)
             return None
         self.files.append(str(path))
-        try:
+        with contextlib.suppress(OSError):
             self.bytes_closed += path.stat().st_size
-        except OSError:
-            pass
         return path
 
     def rotate(self, reason: str = "rotation") -> Path | None:

@@ -53,6 +53,7 @@ log = logging.getLogger(__name__)
 INPUT_TOPICS = ("/imu", "/gnss/fix", "/odometry/wheel")
 RAW_TO_SAMPLE = {"/raw/imu": "/imu", "/raw/nmea": "/gnss/fix", "/raw/can": "/odometry/wheel"}
 ADVANCE_TOPIC = "/engine/advance"
+FINISH_TOPIC = "/engine/finish"  # Engine.finish() (offline end of data; written by replay --out)
 DROPPED_TOPIC = "/engine/dropped"
 LOOKAHEAD = 8  # decoded samples skipped at most to find the recorded one
 
@@ -71,10 +72,8 @@ def make_decoder(raw_topic: str, config: Config) -> Any | None:
         if raw_topic == "/raw/can":
             from drivers import can_odometry
 
-            if hasattr(can_odometry, "decoder_from_config"):
-                return can_odometry.decoder_from_config(config)
-            return None
-    except ImportError as e:
+            return can_odometry.decoder_from_config(config)
+    except Exception as e:  # ImportError, a DBC that does not load, ...: replay the recorded samples
         log.warning("no decoder for %s: %s", raw_topic, e)
     return None
 
@@ -178,6 +177,11 @@ class _Feeder:
                 if self.sink:
                     self.sink("/nav/events", o)
 
+    def finish(self) -> None:
+        if self.sink:
+            self.sink(FINISH_TOPIC, {"t": 0.0})
+        self.outputs(self.engine.finish())
+
     def advance(self, t: float) -> None:
         self.res.advances += 1
         if self.sink:
@@ -210,7 +214,7 @@ def _take_decoded(q: deque[Any], recorded: Any, st: DecoderStats) -> Any:
 
 def _replay_live(recs: list[Any], feeder: _Feeder, config: Config, res: ReplayResult,
                  use_raw: bool) -> list[NavState]:
-    topics = [*INPUT_TOPICS, ADVANCE_TOPIC, DROPPED_TOPIC, "/nav/state"]
+    topics = [*INPUT_TOPICS, ADVANCE_TOPIC, FINISH_TOPIC, DROPPED_TOPIC, "/nav/state"]
     if use_raw:
         topics += list(RAW_TO_SAMPLE)
     # the daemon's sequence numbers run on across the files of one session
@@ -251,6 +255,8 @@ def _replay_live(recs: list[Any], feeder: _Feeder, config: Config, res: ReplayRe
                 feeder.push(m.topic, sample)
         elif m.topic == ADVANCE_TOPIC:
             feeder.advance(float(m.value["t"]))
+        elif m.topic == FINISH_TOPIC:
+            feeder.finish()
         elif m.topic == "/nav/state":
             recorded_states.append(m.value)
     for topic, q in queues.items():
@@ -271,7 +277,7 @@ def _replay_offline(samples: list[tuple[str, Any]], feeder: _Feeder, config: Con
             feeder.advance(next_grid + horizon)
             next_grid += period
         feeder.push(topic, s)
-    feeder.outputs(feeder.engine.finish())
+    feeder.finish()
 
 
 def _compare(recorded: list[NavState], replayed: list[NavState]) -> dict[str, Any]:
@@ -280,6 +286,10 @@ def _compare(recorded: list[NavState], replayed: list[NavState]) -> dict[str, An
     n = min(len(recorded), len(replayed))
     out: dict[str, Any] = {"recorded": len(recorded), "replayed": len(replayed), "compared": n,
                            "identical": True, "first_difference": None}
+    if not recorded:
+        out["identical"] = False
+        out["first_difference"] = {"index": 0, "reason": "the recording has no /nav/state to compare with"}
+        return out
     for i in range(n):
         a, b = recorded[i], replayed[i]
         if encode(a) != encode(b):
@@ -406,7 +416,8 @@ class _OutWriter:
         self.seq += 1
         if isinstance(msg, dict):
             t = float(msg["t"])
-            self.rec.write_json(topic, "navd.EngineAdvance", ADVANCE_SCHEMA, msg, t_to_ns(t), self.seq)
+            name = "navd.EngineFinish" if topic == FINISH_TOPIC else "navd.EngineAdvance"
+            self.rec.write_json(topic, name, ADVANCE_SCHEMA, msg, max(t_to_ns(t), 0), self.seq)
             return
         t_ns = max(t_to_ns(msg.t), 0)
         self.rec.write(topic, msg, t_ns, self.seq)

@@ -62,13 +62,14 @@ def plot_trajectory(study: Study, group: str, length_s: float, path: Path) -> No
     windows = [o for o in study.windows if o.group == group and o.length_s == length_s]
     for k, o in enumerate(windows):
         w = ref.window(o.start_s, o.end_s)
-        ax.plot(w.en_m[:, 0], w.en_m[:, 1], color="black", lw=2.5, alpha=0.6, label="reference in outages" if k == 0 else None)
+        ax.plot(w.en_m[:, 0], w.en_m[:, 1], color="black", lw=3.0, alpha=0.85, label="reference in outages" if k == 0 else None)
         if len(w):
             ax.annotate(f"{inp.rel(o.start_s):g}", w.en_m[0], fontsize=7, xytext=(3, 3), textcoords="offset points")
     for i, f in enumerate(study.filters):
         for k, c in enumerate(study.cases(group, length_s, f)):
             if len(c.track):
-                ax.plot(c.track.en_m[:, 0], c.track.en_m[:, 1], color=_color(f, i), lw=1.2, label=f if k == 0 else None)
+                ax.plot(c.track.en_m[:, 0], c.track.en_m[:, 1], color=_color(f, i), lw=1.3,
+                        ls="--" if f == "baseline" else "-", label=f if k == 0 else None)
     # Keep the view on the drive: a diverged filter must not shrink the map to a dot.
     pad = 0.15 * max(np.ptp(ref.en_m[:, 0]), np.ptp(ref.en_m[:, 1]), 50.0)
     ax.set_xlim(ref.en_m[:, 0].min() - pad, ref.en_m[:, 0].max() + pad)
@@ -94,7 +95,7 @@ def plot_speed(study: Study, group: str, length_s: float, path: Path) -> None:
     fig = _figure(11.0, 4.5)
     ax = fig.add_subplot()
     _shade(ax, study, group, length_s)
-    ax.plot(ref.t_s - inp.t_start_s, ref.speed_mps * KMH_PER_MPS, color="black", lw=1.0, label="reference")
+    ax.plot(ref.t_s - inp.t_start_s, ref.speed_mps * KMH_PER_MPS, color="black", lw=1.4, label="reference", zorder=5)
     for i, f in enumerate(study.filters):
         for k, c in enumerate(study.cases(group, length_s, f)):
             if len(c.track):

@@ -197,13 +197,27 @@ def _check_number(name: str, v: Any, meta: dict[str, Any], integer: bool) -> flo
     return v
 
 
+_type_cache: dict[Any, tuple[Any, bool, Any, Any]] = {}
+
+
+def _type_info(tp: Any) -> tuple[Any, bool, Any, Any]:
+    """(base type, optional, origin, list item type), memoised: typing introspection is slow."""
+    info = _type_cache.get(tp)
+    if info is None:
+        base, optional = _unwrap_optional(tp)
+        origin = get_origin(base)
+        item = get_args(base)[0] if origin is list else None
+        info = (base, optional, origin, item)
+        _type_cache[tp] = info
+    return info
+
+
 def _parse_value(name: str, tp: Any, meta: dict[str, Any], v: Any) -> Any:
-    base, optional = _unwrap_optional(tp)
+    base, optional, origin, item = _type_info(tp)
     if v is None:
         if optional:
             return None
         raise ValidationError(f"{name}: required, got null")
-    origin = get_origin(base)
     if base is float:
         return _check_number(name, v, meta, integer=False)
     if base is int:
@@ -220,7 +234,6 @@ def _parse_value(name: str, tp: Any, meta: dict[str, Any], v: Any) -> Any:
             raise ValidationError(f"{name}: {v!r} is not one of {', '.join(choices)}")
         return v
     if origin is list:
-        (item,) = get_args(base)
         if isinstance(v, tuple):
             v = list(v)
         if hasattr(v, "tolist"):
@@ -252,21 +265,43 @@ def _parse_value(name: str, tp: Any, meta: dict[str, Any], v: Any) -> Any:
     raise TypeError(f"unsupported field type {base}")
 
 
+_FieldInfo = tuple[str, Any, dict[str, Any], bool]
+_fields_cache: dict[type, tuple[list[_FieldInfo], frozenset[str]]] = {}
+
+
+def _field_infos(cls: type) -> tuple[list[_FieldInfo], frozenset[str]]:
+    """(name, type, metadata, required) per field, computed once per class (reads are hot)."""
+    cached = _fields_cache.get(cls)
+    if cached is None:
+        hints = _hints(cls)
+        infos = [
+            (
+                f.name,
+                hints[f.name],
+                dict(f.metadata),
+                f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING,
+            )
+            for f in dataclasses.fields(cls)
+        ]
+        cached = (infos, frozenset(i[0] for i in infos))
+        _fields_cache[cls] = cached
+    return cached
+
+
 def _from_dict(cls: type[T], data: dict[str, Any], prefix: str = "") -> T:
     if not isinstance(data, dict):
         raise ValidationError(f"{prefix or schema_name(cls)}: expected an object")
-    hints = _hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    unknown = set(data) - set(fields)
-    if unknown:
-        raise ValidationError(f"{prefix}{sorted(unknown)[0]}: unknown field")
+    infos, names = _field_infos(cls)
+    if not names.issuperset(data):
+        unknown = sorted(set(data) - names)
+        raise ValidationError(f"{prefix}{unknown[0]}: unknown field")
     kwargs: dict[str, Any] = {}
-    for fname, f in fields.items():
+    for fname, tp, meta, required in infos:
         if fname not in data:
-            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            if required:
                 raise ValidationError(f"{prefix}{fname}: required field missing")
             continue
-        kwargs[fname] = _parse_value(prefix + fname, hints[fname], dict(f.metadata), data[fname])
+        kwargs[fname] = _parse_value(prefix + fname, tp, meta, data[fname])
     return cls(**kwargs)
 
 

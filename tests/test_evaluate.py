@@ -196,11 +196,21 @@ def test_cli_evaluate_json_and_report(circle: Path, tmp_path: Path, capsys: pyte
     assert rc == 0
     doc = json.loads(out)
     assert [c["outage_start_rel_s"] for c in doc["cases"]] == [60.0, 100.0]
+    assert json.loads((tmp_path / "rep" / "study.json").read_text())["cases"] == doc["cases"]
     md = (tmp_path / "rep" / "report.md").read_text()
     for png in ("metrics.png", "trajectory_custom_15s.png", "speed_custom_15s.png", "errors_custom_15s.png"):
         assert png in md
         data = (tmp_path / "rep" / png).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+
+
+def test_cli_dry_run_prints_the_plan(circle: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["evaluate", str(circle), "--outage-length", "10", "--dry-run", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert [(o["group"], o["start_rel_s"]) for o in doc["outages"]][-1] == ("kf-gins", 90.0)
+    assert main(["evaluate", str(circle), "--outage-length", "10", "--no-sliding", "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "navigation start at 24.25 s" in out and "| kf-gins | 10 | 90 | 100 |" in out and "sliding" not in out
 
 
 def test_cli_usage_errors(circle: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -106,8 +106,8 @@ def test_streaming_push_returns_events_in_time_order() -> None:
     out += det.finish()
     _check(out, EXPECTED)
     assert [e.t for e in out] == sorted(e.t for e in out)
-    # live latency: every event but the last is out within ~15 s of happening
-    assert all(first_seen[e.t] - e.t < 15.0 for e in out if e.t in first_seen)
+    # live latency: 5 s look-ahead + a 1 s window (+ the engine hold for engine events)
+    assert all(first_seen[e.t] - e.t < 9.0 for e in out if e.t in first_seen)
     assert len(first_seen) >= 5
     assert det.counters["imu"] == len(imu) and det.counters["events"] == len(out)
 

@@ -54,7 +54,7 @@ def main() -> int:
         out({"type": "event", "kind": e["kind"], "detail": e.get("detail", ""), "data": e.get("data")})
 
     def on_alive(s: zenoh.Sample) -> None:
-        out({"type": "alive", "kind": str(s.kind), "key": str(s.key_expr)})
+        out({"type": "alive", "kind": "PUT" if s.kind == zenoh.SampleKind.PUT else "DELETE", "key": str(s.key_expr)})
 
     subs = [
         session.declare_subscriber(f"navd/{vehicle}/state", on_state),

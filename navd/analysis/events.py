@@ -199,11 +199,12 @@ class EventDetector:
             del self._t[:i], self._a[:i], self._g[:i]
         while self._gnss and self._gnss[0][0] < keep_from - 5.0:
             self._gnss.popleft()
-        out += self._flush(self._next_t - HISTORY_S)
+        # every event before the next window is final, except a disturbance still open
+        out += self._flush(min(self._next_t, self._dist.t_start if self._dist is not None else math.inf))
         return out
 
     def _flush(self, before_t: float) -> list[Event]:
-        """Release pending events older than before_t (they may still be vetoed until then)."""
+        """Release pending events older than before_t, in time order (no later one can precede them)."""
         ready = [e for e in self._pending if e.t < before_t]
         self._pending = [e for e in self._pending if e.t >= before_t]
         self.counters["events"] += len(ready)

@@ -206,13 +206,14 @@ def fit_noise(
             c1, chi21, aw1 = _irls(a1, y, nu, model_error)
             if c1[-1] > 0 and chi21 < best[0]:
                 best = (chi21, float(tc), c1, aw1)
-        if best[1] is not None and best[2] is not None:
-            a1 = _columns(taus, names, best[1])
-            share = a1[:, -1] * best[2][-1] / np.maximum(a1 @ best[2], 1e-300)
+        chi2_gm, tc_gm, c_gm, aw_gm = best
+        if tc_gm is not None and c_gm is not None and aw_gm is not None:
+            a1 = _columns(taus, names, tc_gm)
+            share = a1[:, -1] * c_gm[-1] / np.maximum(a1 @ c_gm, 1e-300)
             # "auto" keeps GM only where it clearly helps AND is what the curve shows at two taus
-            clear = best[0] < 0.5 * chi2 and chi2 - best[0] > 10.0 and int(np.count_nonzero(share >= 0.5)) >= 2
+            clear = chi2_gm < 0.5 * chi2 and chi2 - chi2_gm > 10.0 and int(np.count_nonzero(share >= 0.5)) >= 2
             if gauss_markov == "yes" or clear:
-                chi2, tc_best, c, aw = best[0], best[1], best[2], best[3]
+                chi2, tc_best, c, aw = chi2_gm, tc_gm, c_gm, aw_gm
     all_names = names + (("GM",) if tc_best is not None else ())
     a = _columns(taus, names, tc_best)
     dof = max(1, taus.size - int(np.count_nonzero(c)))

@@ -86,7 +86,7 @@ def to_json(rate_hz: float, analysed: dict[str, ChannelAllan], source: str = "",
                 if tname == "GM":
                     entry["tau_s"] = ca.fit.gm_tau_s
                 d["terms"][tname] = entry
-            d["fit"] = {"chi2_red": ca.fit.chi2_red, "readoff": ca.fit.readoff}
+            d["fit"] = {"chi2_red": ca.fit.chi2_red, "model_error": ca.fit.model_error, "readoff": ca.fit.readoff}
         else:
             d["fit"] = {"error": ca.fit_error}
         chans[name] = d

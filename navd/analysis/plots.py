@@ -153,3 +153,36 @@ def spectrum_plot(report: dict[str, Any], path: str | Path, title: str = "", ext
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def events_plot(t_s: Any, fwd_mps2: Any, t_gnss_s: Any, speed_mps: Any, events: Sequence[Any], path: str | Path,
+                title: str = "", vib_t_s: Any = None, vib_rms: Any = None) -> Path:
+    """Speed and forward specific force over a drive with the detected events marked."""
+    plt = _plt()
+    n = 3 if vib_t_s is not None else 2
+    fig, axes = plt.subplots(n, 1, figsize=(12.5, 2.4 * n + 1.2), sharex=True)
+    axes[0].plot(t_gnss_s, speed_mps, "-", color="k", lw=1.0, label="GNSS speed")
+    axes[0].set_ylabel("speed [m/s]")
+    axes[1].plot(t_s, fwd_mps2, "-", color="tab:blue", lw=0.7, label="forward specific force, 2 Hz low-pass")
+    axes[1].set_ylabel("forward [m/s^2]")
+    if vib_t_s is not None:
+        axes[2].plot(vib_t_s, vib_rms, "-", color="tab:purple", lw=0.8, label="vibration RMS in band (1 s)")
+        axes[2].set_ylabel("vibration [m/s^2]")
+    style = {"vehicle.gear_shift": ("tab:red", "gear shift"), "vehicle.door": ("tab:green", "door"),
+             "vehicle.passenger": ("tab:orange", "passenger"), "vehicle.engine_on": ("tab:purple", "engine on"),
+             "vehicle.engine_off": ("tab:gray", "engine off")}
+    seen: set[str] = set()
+    for e in events:
+        col, lab = style.get(e.kind, ("k", e.kind))
+        for ax in axes:
+            ax.axvline(e.t, color=col, lw=0.9, alpha=0.35 + 0.6 * float(e.confidence or 0.5),
+                       label=lab if (ax is axes[0] and lab not in seen) else None)
+        seen.add(lab)
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="upper right")
+    axes[-1].set_xlabel("time [s]")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -38,13 +38,17 @@ def frame_stats(x: FloatArray, rate_hz: float, frame: int = 1000) -> dict[str, F
 def resolution(x: FloatArray) -> float | None:
     """Quantisation step of the signal, None when it is not visibly quantised."""
     u = np.unique(x)
-    if u.size < 2 or u.size > max(50, x.size // 4):
+    if u.size < 2:
         return None
     d = np.diff(u)
     dmin = float(d.min())
-    # levels may be skipped (diffs are multiples of the step); float conversion jitters them
+    # levels may be skipped (diffs are multiples of the step), but in quantised data most
+    # neighbouring levels are one step apart; continuous data has no such common gap
     small = d[d < 1.5 * dmin]
-    return float(np.median(small))
+    if small.size < 0.3 * d.size:
+        return None
+    # mean, not median: a step rounded for printing (0.0076 -> 0.007/0.008) averages back
+    return float(np.mean(small))
 
 
 def mode_value(x: FloatArray, step: float | None) -> float:
@@ -136,7 +140,7 @@ def spectrum(x: FloatArray, rate_hz: float, nperseg: int = 2048, margin_db: floa
     noise floor (median PSD of the top fifth of the band): where signal stops and white
     sensor noise begins.  f95_hz: frequency below which 95 % of the AC power lies.
     """
-    nper = int(min(nperseg, x.size))
+    nper = int(min(nperseg, max(256, x.size // 8), x.size))  # short records: average >= 8 segments
     f, p = signal.welch(x, fs=rate_hz, nperseg=nper, detrend="constant")
     floor = float(np.median(p[f >= 0.8 * f[-1]])) if f.size > 5 else float(np.median(p))
     smooth = np.convolve(p, np.ones(5) / 5, mode="same") if p.size > 10 else p

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import logging
 import math
@@ -31,7 +32,7 @@ from navd.errors import UsageError
 
 log = logging.getLogger("navd.demo")
 
-DEFAULT_START_AT_S = 30.0
+DEFAULT_START_AT_S = 35.0
 FAULT_KINDS = ("gnss-silence", "imu-unplug", "gnss-unplug")
 
 
@@ -47,6 +48,9 @@ def register(sub: Any) -> None:
     p.add_argument("--config", metavar="PATH", help="TOML merged over the drive's stored configuration")
     p.add_argument("--listen", metavar="ENDPOINT", help="Zenoh listen endpoint (default tcp/127.0.0.1:7447)")
     p.add_argument("--no-record", action="store_true", help="do not record")
+    p.add_argument("--can", action="store_true",
+                   help="also emulate CAN wheel speeds on a python-can virtual bus (the drive has no wheel "
+                   "data: they are synthesised from its GNSS speed, so they help the filter unrealistically)")
     p.add_argument("--fault", action="append", default=[], metavar="KIND@T:D",
                    help=f"inject a fault ({', '.join(FAULT_KINDS)}) at T s for D s (repeatable)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON document on stdout")
@@ -83,6 +87,10 @@ def demo_config(args: argparse.Namespace, drive: Path, imu_url: str, gnss_url: s
     }
     if args.listen:
         forced["publisher"] = {"listen": [args.listen]}
+    if args.can:
+        from drivers.can_emulator import DEMO_DBC
+
+        forced["can"] = {"enabled": True, "interface": "virtual", "channel": can_channel(), "dbc": str(DEMO_DBC)}
     data = _merge(data, forced)
     return cfgmod.from_dict(data)
 
@@ -102,10 +110,17 @@ def base_config_dict(args: argparse.Namespace, drive: Path) -> dict[str, Any]:
     return data
 
 
+def can_channel() -> str:
+    import os
+
+    return f"navd-demo-{os.getpid()}"
+
+
 class Devices:
     """The emulated IMU and GNSS receiver on ptys, started together so their times line up."""
 
-    def __init__(self, drive: Path, speed: float, imu_rate_hz: float, start_at_s: float, tmpdir: Path) -> None:
+    def __init__(self, drive: Path, speed: float, imu_rate_hz: float, start_at_s: float, tmpdir: Path,
+                 can: bool = False) -> None:
         from drivers import nmea_emulator
         from navd.recording import open_recording
 
@@ -120,20 +135,35 @@ class Devices:
         self.imu = make_imu_emulator(drive, tmpdir / "imu", imu_rate_hz * speed, start_at_s, speed)
         self.gnss = nmea_emulator.Emulator(source=drive, link=tmpdir / "gnss", speed=speed, loop=True,
                                            start_at_s=max(0.0, gnss_offset + start_at_s))
+        self.can: Any = None
+        if can:
+            from drivers.can_emulator import DEMO_DBC, CanEmulator, speed_profile_from_recording
+
+            off = gnss_offset + start_at_s
+            profile = [(t - off, v) for t, v in speed_profile_from_recording(drive) if t >= off]
+            self.can = CanEmulator(DEMO_DBC, profile, channel=can_channel(), speed=speed, scale_error=0.01,
+                                   noise_mps=0.02)
 
     def start(self) -> tuple[str, str]:
+        if self.can is not None:
+            self.can.start()
         return str(self.imu.start()), self.gnss.start()
 
     def stop(self) -> None:
-        for dev in (self.imu, self.gnss):
+        for dev in (self.imu, self.gnss, self.can):
+            if dev is None:
+                continue
             try:
                 dev.stop()
             except Exception as e:  # stopping must never hang the demo
                 log.warning("stopping emulator: %s", e)
 
     def counts(self) -> dict[str, Any]:
-        return {"imu_samples_sent": imu_sent(self.imu), "gnss_epochs_sent": self.gnss.epochs_sent,
-                "gnss_lines_sent": self.gnss.lines_sent}
+        out = {"imu_samples_sent": imu_sent(self.imu), "gnss_epochs_sent": self.gnss.epochs_sent,
+               "gnss_lines_sent": self.gnss.lines_sent}
+        if self.can is not None:
+            out["can_frames_sent"] = self.can.sent
+        return out
 
 
 def make_imu_emulator(drive: Path, link: Path, rate_hz: float, start_at_s: float, speed: float) -> Any:
@@ -199,7 +229,8 @@ async def _main(args: argparse.Namespace, faults: list[tuple[str, float, float]]
         raise UsageError(f"bundled drive missing: {drive}")
     tmp = Path(tempfile.mkdtemp(prefix="navd-demo-"))
     base = base_config_dict(args, drive)
-    devices = Devices(drive, args.speed, float(base.get("imu", {}).get("rate_hz", 100.0)), args.start_at, tmp)
+    devices = Devices(drive, args.speed, float(base.get("imu", {}).get("rate_hz", 100.0)), args.start_at, tmp,
+                      can=args.can)
     imu_url, gnss_url = devices.start()
     status = StatusLine()
     loop = asyncio.get_running_loop()
@@ -215,10 +246,8 @@ async def _main(args: argparse.Namespace, faults: list[tuple[str, float, float]]
                                                                 "faults": args.fault})}})
         task = loop.create_task(daemon.run(daemon_stop, handle_signals=False))
         handles = [loop.call_later(t, _fault, devices, kind, d) for kind, t, d in faults]
-        try:
+        with contextlib.suppress(TimeoutError):
             await asyncio.wait_for(asyncio.shield(stop.wait()), timeout=args.duration)
-        except TimeoutError:
-            pass
         if task.done():  # the daemon failed to start (e.g. busy Zenoh port): its exception is the error
             task.result()
         for h in handles:

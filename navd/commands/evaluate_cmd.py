@@ -69,6 +69,7 @@ def register(sub: Any) -> None:
                    help="filters run in N processes (default: min(2, cores)); results do not depend on N")
     p.add_argument("--step", type=float, default=0.02, metavar="S", help="engine advance step in s of sensor time")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.add_argument("--dry-run", action="store_true", help="print the outage windows and stop (no filter runs)")
     p.set_defaults(func=run)
 
 
@@ -104,17 +105,30 @@ def run(args: argparse.Namespace) -> int:
             f"no outage window fits in {args.recording} "
             f"({inputs.t_end_s - inputs.t_start_s:.0f} s with reference; lengths {', '.join(f'{x:g}' for x in lengths)} s)"
         )
+    if args.dry_run:
+        if args.json:
+            plan = [{"group": o.group, "length_s": o.length_s, "start_s": o.start_s, "end_s": o.end_s,
+                     "start_rel_s": inputs.rel(o.start_s), "end_rel_s": inputs.rel(o.end_s)} for o in windows]
+            json.dump({"recording": inputs.path, "outages": plan}, sys.stdout)
+            sys.stdout.write("\n")
+        else:
+            sys.stdout.write(evaluate.format_plan(inputs, windows))
+        return 0
     study = evaluate.run_study(
         inputs, filters, windows, lengths, step_s=args.step, jobs=args.jobs,
         progress=not args.no_progress and sys.stderr.isatty(),
     )
+    doc = evaluate.to_json(study)
     if args.report:
+        from pathlib import Path
+
         from navd import report
 
         md = report.write_report(study, args.report)
+        (Path(args.report) / "study.json").write_text(json.dumps(doc, allow_nan=False, indent=1) + "\n", encoding="utf-8")
         print(f"navd evaluate: report written to {md}", file=sys.stderr)
     if args.json:
-        json.dump(evaluate.to_json(study), sys.stdout, allow_nan=False)
+        json.dump(doc, sys.stdout, allow_nan=False)
         sys.stdout.write("\n")
     else:
         sys.stdout.write(evaluate.format_tables(study))

@@ -150,14 +150,23 @@ class PositionShell:
         s, c = math.sin(psi), math.cos(psi)
         self.x[0] += v * dt * s
         self.x[1] += v * dt * c
-        # J = [[s dt, v c dt], [c dt, -v s dt]];  P += J diag(v_var, psi_var) J' + 0.01 dt I
-        a, b = v_var * dt * dt, psi_var * v * v * dt * dt
+        # The speed and heading errors are slowly varying, not white: their effect on position
+        # adds up coherently.  So the along-track std grows by sigma_v dt and the cross-track std
+        # by |v| sigma_psi dt (full correlation, conservative), keeping the along/cross correlation.
         P = self.P
-        P[0][0] += a * s * s + b * c * c + 0.01 * dt
-        P[1][1] += a * c * c + b * s * s + 0.01 * dt
-        off = (a - b) * s * c
-        P[0][1] += off
-        P[1][0] += off
+        p00, p01, p11 = P[0][0], P[0][1], P[1][1]
+        p_aa = s * s * p00 + 2 * s * c * p01 + c * c * p11  # along (s, c)
+        p_cc = c * c * p00 - 2 * s * c * p01 + s * s * p11  # cross (c, -s)
+        p_ac = s * c * p00 + (c * c - s * s) * p01 - s * c * p11
+        sa0, sc0 = math.sqrt(max(p_aa, 0.0)), math.sqrt(max(p_cc, 0.0))
+        rho = p_ac / (sa0 * sc0) if sa0 > 0 and sc0 > 0 else 0.0
+        sa = sa0 + math.sqrt(v_var) * dt
+        sc = sc0 + abs(v) * math.sqrt(psi_var) * dt
+        q = 0.01 * dt
+        a_, c_, x_ = sa * sa + q, sc * sc + q, rho * sa * sc
+        P[0][0] = s * s * a_ + c * c * c_ + 2 * s * c * x_
+        P[1][1] = c * c * a_ + s * s * c_ - 2 * s * c * x_
+        P[0][1] = P[1][0] = s * c * a_ - s * c * c_ + (c * c - s * s) * x_
         self.alt_var += 0.01 * dt
 
     @property

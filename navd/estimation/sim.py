@@ -41,6 +41,7 @@ class SimDrive:
     gnss: list[dict[str, float]] = field(default_factory=list)
     frame: LocalFrame = field(default_factory=lambda: LocalFrame(56.95, 24.1, 10.0))
     biases: dict[str, np.ndarray] = field(default_factory=dict)
+    mag: np.ndarray | None = None  # (n, 3) body frame, uT
 
     def samples(self) -> list[object]:
         """navd sample objects (ImuSample, GnssFix) in time order."""
@@ -48,9 +49,10 @@ class SimDrive:
 
         out: list[tuple[float, int, object]] = []
         for i in range(len(self.t_imu)):
+            mag = [float(v) for v in self.mag[i]] if self.mag is not None else None
             out.append((float(self.t_imu[i]), 0, ImuSample(
                 t=float(self.t_imu[i]), accel_mps2=[float(v) for v in self.accel[i]],
-                gyro_radps=[float(v) for v in self.gyro[i]], seq=i)))
+                gyro_radps=[float(v) for v in self.gyro[i]], mag_ut=mag, seq=i)))
         for g in self.gnss:
             out.append((g["t"], 1, GnssFix(
                 t=g["t"], quality=1, lat_deg=g["lat"], lon_deg=g["lon"], alt_m=g["alt"],
@@ -71,6 +73,8 @@ def simulate_drive(
     heading0_deg: float = 30.0,
     mounting_rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0),
     gnss_outages: tuple[tuple[float, float], ...] = (),
+    magnetometer: bool = False,
+    mag_noise_ut: float = 0.3,
 ) -> SimDrive:
     rng = np.random.default_rng(seed)
     dt = 1.0 / imu_rate_hz
@@ -129,6 +133,12 @@ def simulate_drive(
     w_body = w_meas @ C_vb
     frame = LocalFrame(56.95, 24.1, 10.0)
     drive = SimDrive(t, f_body, w_body, pos, v, psi, frame=frame, biases={"accel": ba, "gyro": bg})
+    if magnetometer:
+        # Earth field in NED (uT, no declination), seen in the level vehicle frame rotated by heading
+        b_ned = np.array([17.0, 0.0, 47.0])
+        c, s_ = np.cos(psi), np.sin(psi)
+        m_v = np.stack([c * b_ned[0] + s_ * b_ned[1], -s_ * b_ned[0] + c * b_ned[1], np.full(n, b_ned[2])], axis=1)
+        drive.mag = (m_v + rng.normal(0.0, mag_noise_ut, (n, 3))) @ C_vb
     step = int(round(imu_rate_hz / gnss_rate_hz))
     for i in range(step, n, step):
         tg = float(t[i])

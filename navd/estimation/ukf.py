@@ -76,12 +76,14 @@ class UnscentedCore:
 
     def _chol(self, P: np.ndarray) -> np.ndarray:
         P = 0.5 * (P + P.T)
-        scale = max(float(np.mean(np.diag(P))), 1e-300)
-        for jitter in (0.0, 1e-12, 1e-9, 1e-6):
-            try:
-                return np.linalg.cholesky(self.c * (P + np.eye(self.n) * (jitter * scale)))
-            except np.linalg.LinAlgError:
-                continue
+        if np.all(np.isfinite(P)) and np.all(np.isfinite(self.x)):
+            scale = max(float(np.mean(np.diag(P))), 1e-300)
+            for jitter in (0.0, 1e-12, 1e-9, 1e-6):
+                try:
+                    return np.linalg.cholesky(self.c * (P + np.eye(self.n) * (jitter * scale)))
+                except np.linalg.LinAlgError:
+                    continue
+        self.x = np.where(np.isfinite(self.x), self.x, 0.0)
         self.resets += 1
         self.P = self.P0.copy()
         if self.on_reset is not None:
@@ -284,11 +286,15 @@ class UkfFilter(NavFilter):
             self.f = np.array([step.f_mps2[0] - g * sp, step.f_mps2[1] + g * math.sin(self.roll) * cp,
                                step.f_mps2[2]])
         self.w = step.w_radps
-        vx0 = float(self.core.x[VX])
+        x0 = self.core.x
+        vx0, vy0 = float(x0[VX]), float(x0[VY])
         self.core.predict(self._fx, self._Q(step.dt))
-        v = 0.5 * (vx0 + float(self.core.x[VX]))
-        self.pos.predict(v, float(self.core.P[VX, VX]), float(self.core.x[PSI]), float(self.core.P[PSI, PSI]),
-                         step.dt, self.stationary)
+        x, P = self.core.x, self.core.P
+        vx, vy = 0.5 * (vx0 + float(x[VX])), 0.5 * (vy0 + float(x[VY]))
+        # position moves along the velocity direction psi + atan(v_y / v_x), not just along psi
+        v = math.hypot(vx, vy)
+        course = float(x[PSI]) + (math.atan2(vy, vx) if v > 0.2 else 0.0)
+        self.pos.predict(v, float(P[VX, VX]), course, float(P[PSI, PSI]), step.dt, self.stationary)
         if not self.stationary:
             self.odo += abs(v) * step.dt
 

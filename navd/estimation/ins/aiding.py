@@ -92,10 +92,11 @@ def vehicle_velocity(f: InsEkf) -> tuple[np.ndarray, np.ndarray]:
     return v_v, J
 
 
-def nhc(f: InsEkf, sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def nhc(f: InsEkf, sigma: float, sigma_vert: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Zero lateral and vertical velocity of the vehicle (two pseudo-measurements)."""
     v_v, J = vehicle_velocity(f)
-    return v_v[1:3].copy(), J[1:3].copy(), np.eye(2) * sigma**2
+    sv = sigma if sigma_vert is None else sigma_vert
+    return v_v[1:3].copy(), J[1:3].copy(), np.diag((sigma**2, sv**2))
 
 
 def odometer(f: InsEkf, speed_mps: float, sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -201,10 +201,12 @@ class InsEkf:
         return self._I + F * dt
 
     # ------------------------------------------------------ measurement update
-    def update(self, y: np.ndarray, H: np.ndarray, R: np.ndarray, gate_sd: float | None) -> tuple[bool, float]:
+    def update(self, y: np.ndarray, H: np.ndarray, R: np.ndarray, gate_sd: float | None, per_row: bool = False) -> tuple[bool, float]:
         """Joseph-form update with innovation y = predicted - measured; returns (accepted, test ratio).
 
-        The test ratio is max_i y_i^2 / (gate^2 S_ii) (PX4 convention): > 1 rejects.
+        The test ratio is max_i y_i^2 / (gate^2 S_ii) (PX4 convention): > 1 rejects
+        the measurement, or with ``per_row`` (independent pseudo-measurements) only
+        the rows that fail.
         """
         self.flush_covariance()
         P = self.P
@@ -212,9 +214,15 @@ class InsEkf:
         S = H @ PHt + R
         ratio = 0.0
         if gate_sd is not None:
-            ratio = float(np.max(y * y / (gate_sd * gate_sd * np.diag(S))))
+            r = y * y / (gate_sd * gate_sd * np.diag(S))
+            ratio = float(np.max(r))
             if ratio > 1.0:
-                return False, ratio
+                if not per_row or bool(np.all(r > 1.0)):
+                    return False, ratio
+                keep = r <= 1.0
+                y, H, R = y[keep], H[keep], R[np.ix_(keep, keep)]
+                PHt = PHt[:, keep]
+                S = S[np.ix_(keep, keep)]
         K = np.linalg.solve(S, PHt.T).T
         dx = K @ y
         IKH = self._I - K @ H

@@ -162,9 +162,9 @@ class InsFilter(NavFilter):
         if abs(self.kf.last_omega_b[2]) > p.nhc_max_yaw_rate_radps:
             return
         self._t_nhc = self.t
-        y, H, R = aiding.nhc(self.kf, p.nhc_sigma_mps)
-        ok, ratio = self.kf.update(y, H, R, p.pseudo_gate_sd)
-        self._count("nhc", ok, ratio)
+        y, H, R = aiding.nhc(self.kf, p.nhc_sigma_mps, p.nhc_sigma_vert_mps)
+        ok, ratio = self.kf.update(y, H, R, p.pseudo_gate_sd, per_row=True)
+        self._count("nhc", ok and ratio <= 1.0, ratio)
 
     def _count(self, kind: str, ok: bool, ratio: float) -> None:
         key = kind + (".accepted" if ok else ".rejected")

@@ -30,6 +30,7 @@ class InsParams:
     scale_limit: float = 0.05
     # --- aiding
     nhc_sigma_mps: float = 0.1  # lateral and vertical vehicle velocity pseudo-measurement
+    nhc_sigma_vert_mps: float = 0.1  # vertical part (suspension motion at the IMU is larger)
     nhc_rate_hz: float = 10.0
     nhc_min_speed_mps: float = 1.0
     nhc_max_yaw_rate_radps: float = 30.0 * DEG

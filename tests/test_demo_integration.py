@@ -1,0 +1,233 @@
+"""`navd demo` end to end: real emulators on ptys, real drivers, real engine, real MCAP, real Zenoh.
+
+Two demo sessions (about 50 s and 30 s) cover the issue's "Done when" list; a separate process
+(tests/zenoh_probe.py) watches as a Zenoh client.
+
+1. ``test_demo_zenoh_outage_sigterm``: NavState at the filter rate, queryables, liveliness
+   token up and gone, a 30 s NMEA silence -> mode outage and back, SIGTERM -> exit 0 within 2 s
+   with a closed, readable MCAP holding every topic the demo feeds, /imu count == emulator's,
+   and the recording replays bit-identically.
+2. ``test_demo_sigkill_recovery_unplug_full_disk``: SIGKILL leaves a .part; the next start
+   recovers it with at most the last second missing; that run survives an IMU unplug/replug
+   (gap reported) and a full disk (a real small tmpfs) that stops recording only.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from navd.recording import open_recording
+
+pytestmark = pytest.mark.slow
+
+TESTS = Path(__file__).resolve().parent
+FILTER_RATE_HZ = 50.0  # [engine] rate_hz of the bundled drive's stored configuration
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def start_probe(endpoint: str, vehicle: str) -> subprocess.Popen[str]:
+    return subprocess.Popen([sys.executable, str(TESTS / "zenoh_probe.py"), endpoint, vehicle],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+
+
+def finish_probe(p: subprocess.Popen[str]) -> list[dict[str, Any]]:
+    out, _ = p.communicate(input="", timeout=20)
+    return [json.loads(line) for line in out.splitlines() if line.strip()]
+
+
+def start_demo(tmp: Path, endpoint: str, vehicle: str, record_dir: Path, *extra: str) -> subprocess.Popen[str]:
+    cfg = tmp / f"{vehicle}.toml"
+    cfg.write_text(f'[vehicle]\nid = "{vehicle}"\n')
+    err = open(tmp / f"{vehicle}.stderr", "w")  # noqa: SIM115 - closed with the process
+    return subprocess.Popen(
+        [sys.executable, "-m", "navd", "demo", "--duration", "300", "--start-at", "40", "--listen", endpoint,
+         "--record-dir", str(record_dir), "--config", str(cfg), "--json", *extra],
+        stdout=subprocess.PIPE, stderr=err, text=True)
+
+
+def stop_demo(p: subprocess.Popen[str]) -> tuple[int, float, dict[str, Any]]:
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGTERM)
+    out, _ = p.communicate(timeout=15)
+    took = time.monotonic() - t0
+    return p.returncode, took, json.loads(out)
+
+
+def wait_until(cond: Any, timeout: float, step: float = 0.1) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(step)
+    return False
+
+
+def of(obs: list[dict[str, Any]], kind: str) -> list[dict[str, Any]]:
+    return [o for o in obs if o["type"] == kind]
+
+
+def test_demo_zenoh_outage_sigterm(tmp_path: Path) -> None:
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    vehicle = "itest-a"
+    rec_dir = tmp_path / "rec"
+    probe = start_probe(ep, vehicle)
+    demo = start_demo(tmp_path, ep, vehicle, rec_dir, "--fault", "gnss-silence@12:30")
+    try:
+        time.sleep(48.0)
+        rc, took, summary = stop_demo(demo)
+        time.sleep(1.5)  # the token's DELETE travels after the session closed
+    finally:
+        if demo.poll() is None:
+            demo.kill()
+    obs = finish_probe(probe)
+    stderr = (tmp_path / f"{vehicle}.stderr").read_text()
+    assert rc == 0, stderr[-3000:]
+    assert took < 2.0, took
+
+    # liveliness: up while running, gone after the exit
+    alive = [o["kind"] for o in of(obs, "alive")]
+    assert alive[:1] == ["PUT"] and alive[-1] == "DELETE", alive
+
+    # NavState at the filter rate (within 5 %), over the run minus start-up and shutdown
+    times = of(obs, "summary")[0]["state_times"]
+    assert len(times) > 1000
+    win = [t for t in times if times[0] + 3.0 <= t <= times[-1] - 1.0]
+    rate = (len(win) - 1) / (win[-1] - win[0])
+    assert abs(rate - FILTER_RATE_HZ) <= 0.05 * FILTER_RATE_HZ, rate
+    modes = [o for o in of(obs, "mode")]
+    assert modes[0]["encoding"] == "application/json;navd.NavState"
+
+    # the queryables answer
+    q = of(obs, "query")
+    assert any(x["what"] == "state" and x["replies"] == 1 for x in q)
+    assert any(x["what"] == "diagnostics" and x["replies"] == 1 and x["recorder"] == "recording" for x in q)
+
+    # 30 s NMEA silence: navigating -> outage -> navigating
+    seq = [m["mode"] for m in modes]
+    assert "navigating" in seq, seq
+    i_nav = seq.index("navigating")
+    assert "outage" in seq[i_nav:], seq
+    i_out = seq.index("outage", i_nav)
+    assert "navigating" in seq[i_out:], seq
+    t_out = modes[i_out]["mono"]
+    t_back = next(m["mono"] for m in modes[i_out:] if m["mode"] == "navigating")
+    assert 25.0 <= t_back - t_out <= 35.0, (t_out, t_back)
+    kinds = [e["kind"] for e in of(obs, "event")]
+    assert "gnss.lost" in kinds
+
+    # the recording: closed, readable, every topic the demo feeds, nothing lost
+    files = summary["recordings"]
+    assert len(files) == 1 and files[0].endswith(".mcap") and not list(rec_dir.glob("*.part"))
+    r = open_recording(files[0])
+    assert not r.recovered
+    for topic in ("/imu", "/gnss/fix", "/nav/state", "/nav/events", "/diagnostics", "/nav/location",
+                  "/gnss/location", "/raw/imu", "/raw/nmea", "/engine/advance"):
+        assert r.count(topic) > 0, topic
+    assert r.count("/imu") == summary["emulator"]["imu_samples_sent"]
+    assert r.count("/nav/state") == summary["published"]["/nav/state"]
+    stored = r.config()
+    assert stored.vehicle.id == vehicle and stored.imu.mounting_rpy_deg[0] == 180.0  # the drive's mounting
+
+    # a live demo recording replays bit-identically through the same decoders and engine
+    p = subprocess.run([sys.executable, "-m", "navd", "replay", files[0], "--check", "--json"],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-2000:]
+    doc = json.loads(p.stdout)
+    assert doc["check"]["identical"] and doc["check"]["compared"] == r.count("/nav/state")
+    assert doc["decoders"]["/imu"]["matched"] == r.count("/imu")
+    assert doc["decoders"]["/gnss/fix"]["mismatched"] == 0
+
+
+def mount_tmpfs(path: Path, size_mb: int) -> None:
+    path.mkdir()
+    p = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size_mb}m", "tmpfs", str(path)],
+                       capture_output=True, text=True)
+    if p.returncode != 0:
+        pytest.skip(f"needs a small tmpfs for the full-disk check (root): {p.stderr.strip()}")
+
+
+def test_demo_sigkill_recovery_unplug_full_disk(tmp_path: Path) -> None:
+    disk = tmp_path / "disk"
+    mount_tmpfs(disk, 8)
+    try:
+        _sigkill_then_restart(tmp_path, disk)
+    finally:
+        subprocess.run(["umount", "-l", str(disk)], check=False)
+
+
+def _sigkill_then_restart(tmp_path: Path, disk: Path) -> None:
+    # --- run 1: killed without warning
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    demo = start_demo(tmp_path, ep, "itest-b", disk)
+    assert wait_until(lambda: any(disk.glob("*.mcap.part")), 20)
+    time.sleep(7.0)
+    t_kill_ns = time.monotonic_ns()
+    demo.send_signal(signal.SIGKILL)
+    demo.wait(10)
+    parts = list(disk.glob("*.mcap.part"))
+    assert len(parts) == 1
+    final_name = parts[0].name[: -len(".part")]
+
+    # --- run 2: recovers the .part at start; IMU unplug/replug; then the disk fills up
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    probe = start_probe(ep, "itest-c")
+    demo = start_demo(tmp_path, ep, "itest-c", disk, "--fault", "imu-unplug@6:2")
+    try:
+        assert wait_until(lambda: (disk / final_name).exists() and not parts[0].exists(), 20)
+        time.sleep(10.0)  # past the unplug (6-8 s)
+        st = os.statvfs(disk)
+        free = st.f_bavail * st.f_frsize
+        with open(disk / "filler", "wb") as f:  # someone else fills the disk
+            f.write(b"\0" * max(0, free - 48 * 1024))
+        time.sleep(6.0)
+        rc, took, summary = stop_demo(demo)
+    finally:
+        if demo.poll() is None:
+            demo.kill()
+    time.sleep(1.0)
+    obs = finish_probe(probe)
+    stderr = (tmp_path / "itest-c.stderr").read_text()
+    assert rc == 0 and took < 2.0, (rc, took, stderr[-3000:])
+
+    # the killed run's recording: recovered, indexed, at most the last second missing
+    r = open_recording(disk / final_name)
+    assert not r.recovered and "navd.recovery" in r.metadata
+    last_ns = max(m.log_time_ns for m in r.messages(["/imu", "/nav/state"], log_time_order=False))
+    assert (t_kill_ns - last_ns) / 1e9 <= 1.0 + 0.1, (t_kill_ns - last_ns) / 1e9
+    assert r.count("/imu") > 500
+
+    events = of(obs, "event")
+    kinds = [e["kind"] for e in events]
+    # (published before the probe could hear it: the daemon's own event list has it)
+    assert any(e.startswith("recording.recovered") and final_name in e for e in summary["events"])
+    # IMU unplug survived, gap reported
+    assert "imu.lost" in kinds and "imu.restored" in kinds, kinds
+    gap = next(e for e in events if e["kind"] == "imu.restored")["data"]["gap_s"]
+    assert 1.5 <= gap <= 8.0, gap
+    t_restored = next(e["mono"] for e in events if e["kind"] == "imu.restored")
+    # full disk: recording stops (once, with the reason), navigation and publishing go on
+    stopped = [e for e in events if e["kind"] == "recording.stopped"]
+    assert len(stopped) == 1 and "No space left" in stopped[0]["detail"], kinds
+    t_stop = stopped[0]["mono"]
+    times = of(obs, "summary")[0]["state_times"]
+    after_restore = [t for t in times if t_restored < t < t_stop]
+    after_stop = [t for t in times if t > t_stop + 0.5]
+    assert len(after_restore) > 50 and len(after_stop) > 100
+    assert summary["recorder"]["state"] == "stopped"
+    q = [x for x in of(obs, "query") if x["what"] == "diagnostics" and x["replies"] == 1]
+    assert q[-1]["recorder"] == "stopped" and q[-1]["devices"]["imu"] == "ok"

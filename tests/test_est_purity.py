@@ -1,0 +1,51 @@
+"""navd.estimation is pure: no I/O, clock, asyncio, serial, zenoh or mcap (checked by import inspection)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import navd.estimation
+
+FORBIDDEN = {
+    "asyncio", "serial", "serial_asyncio", "serial_asyncio_fast", "zenoh", "mcap", "socket", "time", "datetime",
+    "os", "io", "pathlib", "subprocess", "threading", "multiprocessing", "logging", "can", "cantools", "pynmea2",
+    "tomllib", "shutil", "select", "signal", "sys", "random",
+}
+FORBIDDEN_CALLS = {"open", "print", "input"}
+
+
+def _modules() -> list[Path]:
+    root = Path(navd.estimation.__file__).parent
+    return sorted(p for p in root.rglob("*.py"))
+
+
+def test_estimation_modules_import_nothing_impure() -> None:
+    files = _modules()
+    assert len(files) >= 10
+    bad: list[str] = []
+    for path in files:
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            names: list[str] = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                names = [node.module]
+            for n in names:
+                root = n.split(".")[0]
+                if root in FORBIDDEN:
+                    bad.append(f"{path.name}: import {n}")
+                if n.startswith("navd.") and not n.startswith("navd.estimation") and n != "navd.samples":
+                    bad.append(f"{path.name}: import {n} (outside the estimation library)")
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in FORBIDDEN_CALLS:
+                bad.append(f"{path.name}:{node.lineno}: call {node.func.id}()")
+    assert not bad, bad
+
+
+def test_inspection_catches_a_forbidden_import(tmp_path: Path) -> None:
+    src = "import time\nfrom mcap.reader import make_reader\n"
+    tree = ast.parse(src)
+    roots = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    roots |= {n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+    assert roots <= FORBIDDEN and roots == {"time", "mcap"}
