@@ -147,7 +147,7 @@ class LegacyStreamDecoder:
 
     One sync byte is weak (0x31 is common in the data), so locking needs three
     sync bytes at the packet stride; in lock one damaged sync byte is repaired
-    when the next packet's sync byte is in place.  ``length=None`` detects the
+    when the sync bytes of the next two packets are in place.  ``length=None`` detects the
     packet length (15/16/21) from the stride.
     """
 
@@ -184,8 +184,14 @@ class LegacyStreamDecoder:
             if self._locked and L:
                 if pos + L + 1 > n:
                     break
-                if buf[pos] == SYNC or buf[pos + L] == SYNC:
-                    if buf[pos] != SYNC:
+                repair = False
+                if buf[pos] != SYNC:
+                    # a damaged sync byte: only when the next two packets sit exactly in place
+                    if pos + 2 * L + 1 > n:
+                        break
+                    repair = buf[pos + L] == SYNC and buf[pos + 2 * L] == SYNC
+                if buf[pos] == SYNC or repair:
+                    if repair:
                         self.c["header_repairs"] += 1
                     self._emit(decode_packet(buf, pos, L), out)
                     pos += L

@@ -112,8 +112,9 @@ class SdkStreamDecoder:
         """End of stream (or disconnect): emit a complete held frame; drop an incomplete tail."""
         out = self._run(final=True)
         if self._buf:
+            if not self._episode:
+                self.c["truncated"] += 1
             self._drop_bytes(len(self._buf), "truncated")
-            self.c["truncated"] += 1
             self._base += len(self._buf)
             self._buf.clear()
             self.ends = self.ends[:len(out)]
@@ -162,6 +163,23 @@ class SdkStreamDecoder:
         run = _RUN.get(self.fmt)
         if run is None:
             return pos
+        if m < 8:  # a few frames (one USB read): per-frame unpack is cheaper than a memoryview
+            unpack = run.unpack_from
+            q = pos
+            if self.fmt == "sensor":
+                for _ in range(m):
+                    t = unpack(buf, q)
+                    q += s
+                    out.append(SensorMessage((SensorElement(t[0], t[1:]),)))
+                    ends.append(base + q)
+            else:
+                for _ in range(m):
+                    t = unpack(buf, q)
+                    q += s
+                    out.append(RawMessage((RawElement(t[0], t[1:]),)))
+                    ends.append(base + q)
+            self.c["frames"] += m
+            return p
         with memoryview(buf) as mv:
             if self.fmt == "sensor":
                 out.extend([SensorMessage((SensorElement(t[0], t[1:]),)) for t in run.iter_unpack(mv[pos:p])])
@@ -204,10 +222,8 @@ class SdkStreamDecoder:
         return -1, reason
 
     def _key_ok(self, key: int, boundary: bool) -> bool:
-        keys = self._keys
-        if keys is None or boundary:
-            return key <= 0xFFFF
-        return key in keys
+        # keys are 16-bit in practice; a key never seen before is confirmed by the next header (_step)
+        return key <= 0xFFFF
 
     def _binary_reason(self, buf: bytearray, pos: int, length: int, boundary: bool) -> str:
         if length == 0 or length > self.max_length:
@@ -231,6 +247,17 @@ class SdkStreamDecoder:
             return self._skip(buf, pos, n, reason)
         end = pos + 4 + length
         if end + (8 if self.hold and not final else 0) > n:
+            if final:  # the stream ended inside this frame: it was cut (or never was one); look further
+                return self._skip(buf, pos, n, "truncated")
+            hdr = self._hdr
+            if hdr is not None and length + 4 != self._stride:
+                # a long length while regular frames are visibly going on inside it: a false header
+                q = buf.find(hdr, pos + 1, n)
+                if q > 0 and q + self._stride + 8 <= n and buf.startswith(hdr, q + self._stride):
+                    self.c["truncated"] += 1
+                    self._drop_bytes(q - pos, "truncated")
+                    self._synced = False
+                    return q
             return _NEED_MORE
         if repaired:
             assert self._hdr is not None
@@ -238,11 +265,21 @@ class SdkStreamDecoder:
         msg = self._decode(buf, pos, length)
         if msg is None:
             return self._skip(buf, pos, n, "bad_payload")
+        if not self._synced and self._keys and not isinstance(msg, XmlMessage) \
+                and msg.elements[0].key not in self._keys:
+            # resync onto a device key never seen: only if the next header agrees (else garbage)
+            nxt, _ = self._header_kind(buf, end, n, repair=False) if end + 8 <= n else (-2, "")
+            if nxt == -2 and not final:
+                return _NEED_MORE
+            if nxt < 0:
+                return self._skip(buf, pos, n, "bad_key")
+        confirmed = False  # the next header is plausible too: only then learn keys and header from it
         if self.hold and not final:
             nxt, _ = self._header_kind(buf, end, n, repair=True)
             if nxt == -2:
                 return _NEED_MORE
-            if nxt < 0 and nxt != -3:
+            confirmed = nxt > 0 or nxt == -3
+            if not confirmed:
                 q = self._inner_frame(buf, pos, end, n)
                 if q == -2:
                     return _NEED_MORE
@@ -254,7 +291,7 @@ class SdkStreamDecoder:
         if repaired:
             self.c["header_repairs"] += 1
         self._close_episode(out, pos)
-        self._emit(msg, buf, pos, length, out)
+        self._emit(msg, buf, pos, length, out, confirmed)
         self.ends.append(self._base + end)
         return end
 
@@ -293,7 +330,8 @@ class SdkStreamDecoder:
             return None
         return msg
 
-    def _emit(self, msg: Message, buf: bytearray, pos: int, length: int, out: list[Message | Dropped]) -> None:
+    def _emit(self, msg: Message, buf: bytearray, pos: int, length: int, out: list[Message | Dropped],
+              confirmed: bool) -> None:
         self.c["frames"] += 1
         self._synced = True
         if isinstance(msg, XmlMessage):
@@ -301,7 +339,7 @@ class SdkStreamDecoder:
             nodes = parse_device_list(msg.text)
             if nodes:
                 self._keys = (self._keys or set()) | ({k for k in nodes if k != 0} or set(nodes))
-        else:
+        elif confirmed:  # a damaged frame must not teach a wrong key or header
             self._keys = (self._keys or set()) | {e.key for e in msg.elements}
             self._hdr = bytes(buf[pos:pos + 8])
             self._stride = 4 + length

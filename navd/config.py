@@ -257,9 +257,44 @@ class UkfConfig:
 class PfConfig:
     """Particle filter on the UKF's model."""
 
-    particles: int = spec(doc="number of particles", minimum=10, maximum=100000, default=400)
+    particles: int = spec(doc="number of particles (400 is 2x faster but loses GNSS lock more often on real data)", minimum=10, maximum=100000, default=1000)
     ess_threshold: float = spec(doc="resample (systematic) when ESS < this x particles", minimum=0, maximum=1, default=0.5)
     roughening: float = spec(doc="regularisation after resampling: jitter from the posterior covariance times this x the optimal kernel bandwidth (0 = none)", minimum=0, default=1.0)
+
+
+@dataclass(frozen=True)
+class InsConfig:
+    """The 3-D strapdown GNSS/INS filters ins / ins-ukf (docs/ins.md); sensor noise comes from [noise]."""
+
+    vibration_accel_mps2_sqrthz: float = spec(doc="white accel noise added (in quadrature) to [noise] accel_vrw for vibration of a car-mounted IMU", unit="m/s^2/sqrt(Hz)", minimum=0, default=0.03)
+    vibration_gyro_degps_sqrthz: float = spec(doc="white gyro noise added to [noise] gyro_arw for vibration", unit="deg/s/sqrt(Hz)", minimum=0, default=0.03)
+    accel_bias_std_min_mps2: float = spec(doc="floor of the accel bias Gauss-Markov std (max with [noise] accel_bias_instability_mps2; covers temperature and vibration rectification)", unit="m/s^2", minimum=0, default=0.01)
+    gyro_bias_std_min_degph: float = spec(doc="floor of the gyro bias Gauss-Markov std (max with [noise] gyro_bias_instability_degph)", unit="deg/h", minimum=0, default=0.0)
+    accel_bias_init_mps2: float = spec(doc="initial (turn-on) accel bias uncertainty", unit="m/s^2", minimum=1e-5, default=0.05)
+    gyro_bias_init_degph: float = spec(doc="initial gyro bias uncertainty when no standstill bias is known", unit="deg/h", minimum=1, default=1800.0)
+    accel_bias_limit_mps2: float = spec(doc="accel bias estimates are clamped to +- this", unit="m/s^2", minimum=0.01, default=1.0)
+    gyro_bias_limit_degps: float = spec(doc="gyro bias estimates are clamped to +- this", unit="deg/s", minimum=0.01, default=8.6)
+    accel_scale_ppm: float = spec(doc="accel scale-factor error std (first-order Gauss-Markov)", unit="ppm", minimum=0, default=2000.0)
+    gyro_scale_ppm: float = spec(doc="gyro scale-factor error std (first-order Gauss-Markov)", unit="ppm", minimum=0, default=2000.0)
+    scale_tau_s: float = spec(doc="correlation time of the scale-factor errors", unit="s", minimum=1, default=3600.0)
+    nhc_sigma_mps: float = spec(doc="non-holonomic constraint: std of the zero lateral vehicle velocity pseudo-measurement (0 = NHC off)", unit="m/s", minimum=0, default=0.1)
+    nhc_vertical_sigma_mps: float = spec(doc="std of the zero vertical vehicle velocity pseudo-measurement (suspension motion at the IMU)", unit="m/s", minimum=0.001, default=0.5)
+    nhc_rate_hz: float = spec(doc="rate of the NHC pseudo-measurements", unit="Hz", minimum=0.1, maximum=100, default=10.0)
+    nhc_min_speed_mps: float = spec(doc="NHC only above this speed (off when stopped)", unit="m/s", minimum=0, default=1.0)
+    nhc_max_yaw_rate_degps: float = spec(doc="NHC off while turning faster than this", unit="deg/s", minimum=0, default=30.0)
+    pseudo_gate_sigma: float = spec(doc="innovation gate of NHC and zero-rate pseudo-measurements (per row)", unit="sigma", minimum=1, default=3.0)
+    odo_scale_std: float = spec(doc="initial std of the odometer (wheel speed) scale-factor state", minimum=0, default=0.02)
+    odo_lever_arm_m: list[float] = spec(doc="IMU to the wheel/NHC reference point (rear axle centre) in the vehicle frame (forward, right, down)", unit="m", length=3, default_factory=lambda: [0.0, 0.0, 0.0])
+    gnss_vel_delay_s: float = spec(doc="extra lag of the receiver velocity behind its position (compensated with the INS acceleration)", unit="s", minimum=0, maximum=1, default=0.0)
+    use_gnss_velocity: bool = spec(doc="fuse GNSS velocity (else position only)", default=True)
+    estimate_mounting: bool = spec(doc="estimate the residual IMU-to-vehicle pitch and heading misalignment (coarse from the velocity direction, then as states)", default=True)
+    mounting_std_deg: float = spec(doc="std of the residual mounting angles after the coarse estimate", unit="deg", minimum=0.01, default=1.0)
+    mounting_coarse_s: float = spec(doc="straight GNSS-aided driving used for the coarse mounting estimate before NHC starts", unit="s", minimum=0.5, default=10.0)
+    align_speed_mps: float = spec(doc="without a heading from the engine, the filter aligns itself to the GNSS course above this speed", unit="m/s", minimum=0.5, default=3.0)
+    heading_hold_std_deg: float = spec(doc="heading hold at standstill (zero heading drift while stopped)", unit="deg", minimum=0.001, default=0.05)
+    magnetometer_std_deg: float = spec(doc="gated magnetometer heading update std (0 = off; needs a calibrated magnetometer)", unit="deg", minimum=0, default=0.0)
+    magnetometer_rate_hz: float = spec(doc="rate of magnetometer heading updates", unit="Hz", minimum=0.01, default=1.0)
+    cov_interval_s: float = spec(doc="covariance propagation period (the mechanisation runs at every IMU step)", unit="s", minimum=0.001, maximum=0.2, default=0.02)
 
 
 @dataclass(frozen=True)
@@ -365,6 +400,7 @@ class Config:
     lkf: LkfConfig = field(default_factory=LkfConfig)
     ukf: UkfConfig = field(default_factory=UkfConfig)
     pf: PfConfig = field(default_factory=PfConfig)
+    ins: InsConfig = field(default_factory=InsConfig)
     prefilter: PrefilterConfig = field(default_factory=PrefilterConfig)
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
     events: EventsConfig = field(default_factory=EventsConfig)

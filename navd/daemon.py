@@ -161,6 +161,7 @@ class RecorderThread(threading.Thread):
         self.sub = sub
         self.reopen_requested = threading.Event()
         self.failed: str | None = None
+        self.write_errors = 0
 
     def run(self) -> None:
         q = self.sub.queue
@@ -178,7 +179,12 @@ class RecorderThread(threading.Thread):
                 if env is None:
                     break
                 if isinstance(env, Envelope):
-                    m.write(env.topic, env.item, env.t_ns, env.seq)
+                    try:
+                        m.write(env.topic, env.item, env.t_ns, env.seq)
+                    except (TypeError, ValueError) as e:  # a message the writer refuses: counted, skipped
+                        self.write_errors += 1
+                        if self.write_errors <= 3:
+                            log.error("cannot record %s message: %s", env.topic, e)
                 else:
                     m.maybe_flush()
         except Exception as e:  # a bug here must not take navigation down: log, stop recording
@@ -220,6 +226,12 @@ class Daemon:
         self.hub = Hub()
         self.engine: EngineLike = engine if engine is not None else make_engine(config)
         self.engine_sub = self.hub.subscribe(Subscription("engine", 20000, INPUT_TOPICS))
+        self.event_detector: Any = None
+        events_cfg = getattr(config, "events", None)
+        if events_cfg is not None and events_cfg.enabled:
+            from navd.analysis.events import EventDetector
+
+            self.event_detector = EventDetector(config)
         self.recorder: RecorderThread | None = None
         self.manager: RecordingManager | None = None
         self.publisher: Any = None
@@ -291,8 +303,11 @@ class Daemon:
                              time.monotonic_ns())
             self._output(Event(t=host_time_s(), kind="engine.input_dropped",
                                detail=f"engine queue full: {len(dropped)} inputs dropped"))
-        for env in self.engine_sub.drain():
+        batch = self.engine_sub.drain()
+        for env in batch:
             self.engine.push(env.item)
+        if self.event_detector is not None:
+            self._detect_events(batch)
         t = host_time_s()
         self.hub.publish(ADVANCE_TOPIC, JsonMessage("navd.EngineAdvance", ADVANCE_SCHEMA, {"t": t}), t_to_ns(t))
         try:
@@ -305,6 +320,20 @@ class Daemon:
         for o in outs:
             self._output(o)
         self._check_lost(t)
+
+    def _detect_events(self, batch: list[Envelope]) -> None:
+        """Vehicle events (engine on/off, gear shift, door, ...) from the same inputs; never fatal."""
+        det = self.event_detector
+        assert det is not None
+        try:
+            for env in batch:
+                if isinstance(env.item, (ImuSample, GnssFix)):
+                    for ev in det.push(env.item):
+                        self._output(ev)
+        except Exception:
+            self.counts["event_detector_errors"] = self.counts.get("event_detector_errors", 0) + 1
+            log.exception("event detector failed: disabled")
+            self.event_detector = None
 
     def _check_lost(self, now: float) -> None:
         for topic, last in self._last_arrival.items():
@@ -338,9 +367,11 @@ class Daemon:
         eng["counts"] = dict(self.counts)
         if self.publisher is not None:
             eng["publisher"] = {**self.publisher.stats(), "imu_latency": self.latency.summary()}
-        rec = self.manager.stats() if self.manager is not None else {"state": "disabled"}
-        if self.recorder is not None and self.recorder.failed:
-            rec["thread_failed"] = self.recorder.failed
+        rec: dict[str, Any] = self.manager.stats() if self.manager is not None else {"state": "disabled"}
+        if self.recorder is not None:
+            rec["write_errors"] = self.recorder.write_errors
+            if self.recorder.failed:
+                rec["thread_failed"] = self.recorder.failed
         return Diagnostics(t=host_time_s(), devices=devices, engine=eng, recorder=rec)
 
     def status(self) -> dict[str, Any]:

@@ -93,6 +93,7 @@ class Engine:
         self.roll = 0.0
         self.pitch = 0.0
         self.gyro_bias = np.zeros(3)
+        self._gbz = 0.0
         self.static_f = np.array([0.0, 0.0, -9.80665])
         self.att = AttitudeKF(self.noise.gyro_density, al.attitude_r_mps2, al.attitude_q_reduction,
                               al.attitude_gain_rule_mps)
@@ -112,6 +113,7 @@ class Engine:
         self.last_meas: GnssMeasurement | None = None
         self.heading: tuple[float, float] | None = None  # (rad, std) before the filter starts
         self.filter: NavFilter | None = None
+        self._set_att: Any = None
         self.mode = "warming"
         self.t_last_gnss_ok = -math.inf
         self.t_reject_start: float | None = None
@@ -147,7 +149,7 @@ class Engine:
         if isinstance(sample, ImuSample):
             prio = _PRIO_IMU
             a, g = sample.accel_mps2, sample.gyro_radps
-            if len(a) != 3 or len(g) != 3 or not all(math.isfinite(v) for v in (*a, *g)):
+            if len(a) != 3 or len(g) != 3 or not math.isfinite(a[0] + a[1] + a[2] + g[0] + g[1] + g[2]):
                 self.counters["bad_sample"] += 1
                 return
             self.counters["imu"] += 1
@@ -234,10 +236,10 @@ class Engine:
         self.counters["steps"] += 1
         self.last_step = step
         f, w = step.f_mps2, step.w_radps
-        ft = (float(f[0]), float(f[1]), float(f[2]))
-        wt = (float(w[0]), float(w[1]), float(w[2]))
+        ft = tuple(f.tolist())
+        wt = tuple(w.tolist())
         self.zvu.push_imu(ft, wt)
-        self.yaw_rate = wt[2] - float(self.gyro_bias[2])
+        self.yaw_rate = wt[2] - self._gbz
         # static coarse alignment (and re-levelling at every new standstill before navigation)
         if not self.leveled:
             self.static.push(ft + wt)
@@ -246,19 +248,23 @@ class Engine:
         if stat != self.stationary and self.filter is not None:
             self._event(step.t, "zvu.start" if stat else "zvu.end", "standstill detected" if stat else "moving")
         self.stationary = stat
+        dt = step.dt
         ga = self._gacc
-        ga[0] += ft[0] * step.dt
-        ga[1] += ft[1] * step.dt
-        ga[2] += ft[2] * step.dt
-        ga[3] += wt[2] * step.dt
-        ga[4] += step.dt
+        ga[0] += ft[0] * dt
+        ga[1] += ft[1] * dt
+        ga[2] += ft[2] * dt
+        ga[3] += wt[2] * dt
+        ga[4] += dt
         if self.leveled:
             # the attitude KF runs at ~10 Hz on the accumulated increments (a car's attitude is slow)
             acc = self._att_acc
-            for i in range(3):
-                acc[i] += ft[i] * step.dt
-                acc[3 + i] += wt[i] * step.dt
-            acc[6] += step.dt
+            acc[0] += ft[0] * dt
+            acc[1] += ft[1] * dt
+            acc[2] += ft[2] * dt
+            acc[3] += wt[0] * dt
+            acc[4] += wt[1] * dt
+            acc[5] += wt[2] * dt
+            acc[6] += dt
             self._att_n += 1
             if self._att_n >= self._att_every:
                 T = acc[6]
@@ -273,8 +279,8 @@ class Engine:
             return
         flt.set_stationary(step.t, stat)
         flt.predict(step)
-        if hasattr(flt, "set_attitude"):
-            flt.set_attitude(self.roll, self.pitch)
+        if self._set_att is not None:
+            self._set_att(self.roll, self.pitch)
         if stat and step.t - self.t_last_zvu >= self.zc.update_period_s:
             self.t_last_zvu = step.t
             self.counters["zvu_updates"] += 1
@@ -282,11 +288,12 @@ class Engine:
             self._note(flt.update_zero_rate(step.t, math.radians(self.zc.rate_std_degps)), step.t)
         self._filter_events(step.t)
         sol = flt.solution()
-        if not all(math.isfinite(v) for v in (*sol.pos_enu_m[:2], *sol.vel_enu_mps[:2], sol.heading_rad)):
+        pe, ve = sol.pos_enu_m, sol.vel_enu_mps
+        if not math.isfinite(float(pe[0]) + float(pe[1]) + float(ve[0]) + float(ve[1]) + sol.heading_rad):
             self._hard_reset(step.t, "non-finite solution")
             return
         self.last_sol = sol
-        self.speed = float(math.hypot(sol.vel_enu_mps[0], sol.vel_enu_mps[1]))
+        self.speed = math.hypot(float(ve[0]), float(ve[1]))
         self.speed_hist.append((step.t, self.speed))
         while self.speed_hist and self.speed_hist[0][0] < step.t - 1.0 - 1e-9:
             self.speed_hist.popleft()
@@ -312,6 +319,7 @@ class Engine:
         self.static_f = m[:3]
         self.roll, self.pitch = level_from_gravity(m[:3])
         self.gyro_bias = m[3:] if quiet else np.zeros(3)
+        self._gbz = float(self.gyro_bias[2])
         self.att.init(self.roll, self.pitch, self.gyro_bias, math.radians(1.0 if quiet else 5.0))
         self.leveled = True
         self._event(t, "alignment.level",
@@ -323,7 +331,9 @@ class Engine:
     def _apply_measurements(self, t_end: float) -> None:
         keep = []
         for p in self._pending:
-            if p[0] <= t_end + 1e-9:
+            if p[0] < t_end - 1.0:  # stale (IMU gap): applying it a second late would corrupt the state
+                self.counters["late_dropped"] += 1
+            elif p[0] <= t_end + 1e-9:
                 if p[1] == _PRIO_GNSS:
                     self._gnss(p[3])
                 else:
@@ -486,6 +496,7 @@ class Engine:
         flt.initialize(init)
         flt.set_stationary(meas.t, self.stationary)
         self.filter = flt
+        self._set_att = getattr(flt, "set_attitude", None)
         self.t_last_gnss_ok = meas.t
         self.last_sol = flt.solution()
         self._event(meas.t, "alignment.done",
@@ -519,7 +530,7 @@ class Engine:
         self.ratios[r.kind] = r.test_ratio
         if r.dof:
             self.nis[r.kind] = r.nis
-        if not r.accepted and r.test_ratio > 1.0 and not r.kind.startswith("zvu"):
+        if not r.accepted and r.test_ratio > 1.0 and not r.kind.startswith("zvu") and r.kind != "gnss.distance":
             last = self._reject_event_t.get(r.kind, -math.inf)
             if t - last >= 5.0:
                 self._reject_event_t[r.kind] = t
@@ -539,6 +550,7 @@ class Engine:
     def _hard_reset(self, t: float, why: str) -> None:
         self.counters["resets"] += 1
         self.filter = None
+        self._set_att = None
         self.heading = None
         self.last_sol = None
         self._event(t, "filter.reset", f"filter re-initialised: {why}")
@@ -570,8 +582,8 @@ class Engine:
             return
         sol = self.last_sol
         # output predictor: carry the fused state over (t_f, t_out] with the buffered IMU
-        e, n, u = (float(v) for v in sol.pos_enu_m)
-        ve, vn, vu = (float(v) for v in sol.vel_enu_mps)
+        e, n, u = sol.pos_enu_m.tolist()
+        ve, vn, vu = sol.vel_enu_mps.tolist()
         psi = sol.heading_rad
         dtp = t_out - t_f
         if dtp > 0 and not self.stationary:
@@ -594,20 +606,21 @@ class Engine:
             lat, lon, alt = sol.lat_deg, sol.lon_deg, sol.alt_m
         else:
             assert self.origin is not None
-            lat, lon, alt = self.origin.to_lla(np.array([e, n, u]))
+            lat, lon, alt = self.origin.to_lla((e, n, u))
         spd = math.hypot(ve, vn)
         distance = sol.distance_m if sol.distance_m is not None else 0.0
-        C = self.C_vb
-        ba = C.T @ sol.accel_bias_mps2
-        bg = C.T @ sol.gyro_bias_radps
-        extra = dict(sol.extra)
+        C = self._C  # vehicle -> body is C^T
+        a3, g3 = sol.accel_bias_mps2.tolist(), sol.gyro_bias_radps.tolist()
+        ba = [C[0][i] * a3[0] + C[1][i] * a3[1] + C[2][i] * a3[2] for i in range(3)]
+        bg = [C[0][i] * g3[0] + C[1][i] * g3[1] + C[2][i] * g3[2] for i in range(3)]
+        extra = sol.extra
         self._out.append(NavState(
             t=t_out, mode=self.mode, filter=self.filter_name, lat_deg=lat, lon_deg=lon, alt_m=alt,
             vel_enu_mps=[ve, vn, vu], speed_mps=spd, heading_deg=(psi * _DEG) % 360.0,
             roll_deg=sol.roll_rad * _DEG, pitch_deg=sol.pitch_rad * _DEG, distance_m=max(distance, 0.0),
             std=NavStd(position_m=sol.pos_std_m, velocity_mps=sol.vel_std_mps,
                        heading_deg=sol.heading_std_rad * _DEG),
-            biases=NavBiases(accel_mps2=[float(v) for v in ba], gyro_radps=[float(v) for v in bg]),
+            biases=NavBiases(accel_mps2=ba, gyro_radps=bg),
             t_fused=t_f, extra=extra or None,
         ))
 

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from navd import outages as outage_plan
-from navd.analysis.metrics import EnuOrigin, Track, WindowMetrics, score_window, summarize
+from navd.analysis.metrics import EnuOrigin, Track, WindowMetrics, reference_stats, score_window, summarize
 from navd.config import Config
 from navd.errors import UsageError
 from navd.outages import Outage
@@ -424,14 +424,18 @@ def run_study(
                 except queue.Empty:
                     continue
 
+        # Fork the workers before the progress thread exists: no thread is copied into a child.
+        pool = ctx.Pool(jobs)
         th = threading.Thread(target=pump, daemon=True)
         th.start()
         try:
-            with ctx.Pool(jobs) as pool:
-                asyncs = {f: pool.apply_async(_worker, (f, list(windows), step_s)) for f in filters}
-                for f, a in asyncs.items():
-                    results[f] = a.get()
+            asyncs = {f: pool.apply_async(_worker, (f, list(windows), step_s)) for f in filters}
+            for f, a in asyncs.items():
+                results[f] = a.get()
+            pool.close()
         finally:
+            pool.terminate()
+            pool.join()
             stop.set()
             th.join()
             _INPUTS, _QUEUE = None, None
@@ -563,10 +567,12 @@ def format_tables(study: Study) -> str:
     ]
     for group, length, windows in study.groups():
         lines += ["", "### " + group_title(study, group, length, windows), ""]
-        header = ["outage (s)"] + study.filters
+        header = ["outage (s)", "drive: m, turn deg, stop s"] + study.filters
         rows = []
         for o in windows:
-            row = [f"{inp.rel(o.start_s):g}-{inp.rel(o.end_s):g}"]
+            rs = reference_stats(inp.reference, o.start_s, o.end_s)
+            row = [f"{inp.rel(o.start_s):g}-{inp.rel(o.end_s):g}",
+                   f"{rs['distance_m']:.0f}, {rs['turn_deg']:.0f}, {rs['stopped_s']:.0f}"]
             for f in study.filters:
                 c = next((c for c in study.cases(group, length, f) if c.outage == o), None)
                 if c is None:
@@ -602,7 +608,9 @@ def goals_check(study: Study) -> dict[str, Any]:
     real = [f for f in study.filters if f != "baseline" and study.results[f].error is None]
     for key, length, metric, limit, label, unit in (
         ("vel_rmse_60s_kmh", 60.0, "vel_rmse_kmh", 1.0, "velocity RMSE in 60 s outages", "km/h"),
-        ("pos_max_30s_m", 30.0, "pos_max_m", 5.0, "max horizontal error in 30 s outages", "m"),
+        ("pos_max_30s_m", 30.0, "pos_max_m", 5.0, "max horizontal error in 30 s outages (worst outage)", "m"),
+        ("pos_max_30s_rms_m", 30.0, "pos_max_m_rms", 5.0,
+         "max horizontal error in 30 s outages, RMS over outages (the KF-GINS metric; for comparison)", "m"),
     ):
         best: tuple[float, str] | None = None
         for f in real:
@@ -634,6 +642,7 @@ def to_json(study: Study) -> dict[str, Any]:
                 "outage_end_s": c.outage.end_s,
                 "outage_start_rel_s": inp.rel(c.outage.start_s),
                 "outage_end_rel_s": inp.rel(c.outage.end_s),
+                "reference": reference_stats(inp.reference, c.outage.start_s, c.outage.end_s),
             }
             d.update(c.metrics.to_dict())
             d["with_gnss"] = c.with_gnss.to_dict()

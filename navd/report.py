@@ -160,7 +160,8 @@ def plot_metric_bars(study: Study, path: Path) -> None:
         ax.set_yscale("log")
         ax.set_title(label, fontsize=10)
         ax.grid(True, axis="y", which="both", alpha=0.25)
-    axes[0].legend(fontsize=8, ncol=2)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=min(len(filters), 10), fontsize=8)
     fig.suptitle("Outage metrics per filter (log scale; lower is better)")
     fig.savefig(path)
 

@@ -140,7 +140,7 @@ def test_daemon_records_every_input_in_order_and_replays_exactly(tmp_path: Path)
         assert res.check is not None and res.check["identical"], res.check
         assert res.check["compared"] > 50 and "note" not in res.check
         dec = res.decoders["/gnss/fix"]
-        assert dec.decoded > 0 and dec.mismatched == 0 and dec.recorded_only <= 1
+        assert dec.decoded > 0 and dec.mismatched == 0 and dec.recorded_only == 0 and dec.decoded_only == 0
     alone = replay(files[1], check=True)
     assert alone.check is not None and "file 2 of its session" in alone.check.get("note", "")
     # the check can fail: a different configuration changes the states
@@ -197,3 +197,42 @@ def test_navd_run_notify_sighup_sigterm(tmp_path: Path) -> None:
     assert len(files) == 2 and all(f.suffix == ".mcap" for f in files), files
     fixes = sum(open_recording(f).count("/gnss/fix") for f in files)
     assert fixes >= 3
+
+
+class BurstyImu(SteadyImu):
+    """Delivers 100 Hz samples in bursts of 60 every 0.6 s (a USB adapter that buffers)."""
+
+    async def run(self, emit) -> None:  # type: ignore[no-untyped-def]
+        while True:
+            await asyncio.sleep(0.6)
+            t = host_time_s()
+            for k in range(60):
+                self.n += 1
+                emit(ImuSample(t=t - 0.6 + k * 0.01, accel_mps2=[0.0, 0.0, 9.81], gyro_radps=[0.0, 0.0, 0.0],
+                               seq=self.n))
+
+
+def test_engine_queue_overflow_is_counted_recorded_and_replayed(tmp_path: Path) -> None:
+    cfg = from_dict({"publisher": {"enabled": False}, "recording": {"dir": str(tmp_path)},
+                     "events": {"enabled": False}})
+    d = Daemon(cfg, [BurstyImu()])
+    d.engine_sub.maxsize = 25  # smaller than a burst: the engine queue must drop
+
+    async def main() -> None:
+        stop = asyncio.Event()
+        asyncio.get_running_loop().call_later(2.2, stop.set)
+        await d.run(stop, handle_signals=False)
+
+    asyncio.run(main())
+    assert d.engine_sub.dropped >= 3 * 35
+    kinds = [e.kind for e in d.events]
+    assert "engine.input_dropped" in kinds
+    (f,) = d.recording_files
+    r = open_recording(f)
+    dropped = [s for m in r.messages("/engine/dropped") for s in m.value["seqs"]]
+    assert len(dropped) == d.engine_sub.dropped
+    assert r.count("/imu") == d.hub.published["/imu"]  # the recorder still has every sample
+    res = replay(f, check=True)
+    assert res.dropped_inputs == len(dropped)
+    assert res.pushed["/imu"] == r.count("/imu") - len(dropped)
+    assert res.check is not None and res.check["identical"], res.check

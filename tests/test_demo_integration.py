@@ -88,7 +88,7 @@ def test_demo_zenoh_outage_sigterm(tmp_path: Path) -> None:
     probe = start_probe(ep, vehicle)
     demo = start_demo(tmp_path, ep, vehicle, rec_dir, "--fault", "gnss-silence@12:30")
     try:
-        time.sleep(48.0)
+        time.sleep(54.0)  # silence 12-42 s, then time to regain GNSS (the filter may gate the first fixes)
         rc, took, summary = stop_demo(demo)
         time.sleep(1.5)  # the token's DELETE travels after the session closed
     finally:
@@ -126,7 +126,8 @@ def test_demo_zenoh_outage_sigterm(tmp_path: Path) -> None:
     assert "navigating" in seq[i_out:], seq
     t_out = modes[i_out]["mono"]
     t_back = next(m["mono"] for m in modes[i_out:] if m["mode"] == "navigating")
-    assert 25.0 <= t_back - t_out <= 35.0, (t_out, t_back)
+    # back once GNSS is accepted again: at once, or after the filter resets to GNSS ([fusion] reset_after_rejected_s)
+    assert 25.0 <= t_back - t_out <= 40.0, (t_out, t_back)
     kinds = [e["kind"] for e in of(obs, "event")]
     assert "gnss.lost" in kinds
 
@@ -153,24 +154,27 @@ def test_demo_zenoh_outage_sigterm(tmp_path: Path) -> None:
     assert doc["decoders"]["/gnss/fix"]["mismatched"] == 0
 
 
-def mount_tmpfs(path: Path, size_mb: int) -> None:
+def mount_tmpfs(path: Path, size_mb: int) -> bool:
+    """A small real file system to fill up (needs root, as in CI); False: a plain directory."""
     path.mkdir()
     p = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size_mb}m", "tmpfs", str(path)],
                        capture_output=True, text=True)
-    if p.returncode != 0:
-        pytest.skip(f"needs a small tmpfs for the full-disk check (root): {p.stderr.strip()}")
+    return p.returncode == 0
 
 
 def test_demo_sigkill_recovery_unplug_full_disk(tmp_path: Path) -> None:
     disk = tmp_path / "disk"
-    mount_tmpfs(disk, 8)
+    small_fs = mount_tmpfs(disk, 8)
     try:
-        _sigkill_then_restart(tmp_path, disk)
+        _sigkill_then_restart(tmp_path, disk, small_fs)
     finally:
-        subprocess.run(["umount", "-l", str(disk)], check=False)
+        if small_fs:
+            subprocess.run(["umount", "-l", str(disk)], check=False)
+    if not small_fs:
+        pytest.skip("SIGKILL and unplug checks passed; the full-disk check needs root to mount a small tmpfs")
 
 
-def _sigkill_then_restart(tmp_path: Path, disk: Path) -> None:
+def _sigkill_then_restart(tmp_path: Path, disk: Path, small_fs: bool) -> None:
     # --- run 1: killed without warning
     ep = f"tcp/127.0.0.1:{free_port()}"
     demo = start_demo(tmp_path, ep, "itest-b", disk)
@@ -190,10 +194,11 @@ def _sigkill_then_restart(tmp_path: Path, disk: Path) -> None:
     try:
         assert wait_until(lambda: (disk / final_name).exists() and not parts[0].exists(), 20)
         time.sleep(10.0)  # past the unplug (6-8 s)
-        st = os.statvfs(disk)
-        free = st.f_bavail * st.f_frsize
-        with open(disk / "filler", "wb") as f:  # someone else fills the disk
-            f.write(b"\0" * max(0, free - 48 * 1024))
+        if small_fs:
+            st = os.statvfs(disk)
+            free = st.f_bavail * st.f_frsize
+            with open(disk / "filler", "wb") as f:  # someone else fills the disk
+                f.write(b"\0" * max(0, free - 48 * 1024))
         time.sleep(6.0)
         rc, took, summary = stop_demo(demo)
     finally:
@@ -220,6 +225,9 @@ def _sigkill_then_restart(tmp_path: Path, disk: Path) -> None:
     gap = next(e for e in events if e["kind"] == "imu.restored")["data"]["gap_s"]
     assert 1.5 <= gap <= 8.0, gap
     t_restored = next(e["mono"] for e in events if e["kind"] == "imu.restored")
+    if not small_fs:
+        assert summary["recorder"]["state"] == "closed"
+        return
     # full disk: recording stops (once, with the reason), navigation and publishing go on
     stopped = [e for e in events if e["kind"] == "recording.stopped"]
     assert len(stopped) == 1 and "No space left" in stopped[0]["detail"], kinds

@@ -42,10 +42,11 @@ def _events(out: list[NavState | Event], kind: str | None = None) -> list[Event]
 
 
 def test_same_inputs_and_calls_give_bit_identical_outputs() -> None:
-    samples = _drive(2).samples()
+    samples = _drive(2).samples()[:6500]  # first 64 s: start, drive, turn
+    cfg = from_dict({"pf": {"particles": 300}})
     for name in ("ekf", "ukf", "pf"):
-        a = [encode(o) for o in _run_live(Engine(Config(), name), samples)]
-        b = [encode(o) for o in _run_live(Engine(Config(), name), samples)]
+        a = [encode(o) for o in _run_live(Engine(cfg, name), samples)]
+        b = [encode(o) for o in _run_live(Engine(cfg, name), samples)]
         assert len(a) > 1000 and a == b
 
 
@@ -242,7 +243,8 @@ def test_unknown_filter_is_a_clear_error() -> None:
 @pytest.mark.parametrize("name", ["lkf", "kpka", "ikf", "pf"])
 def test_every_filter_navigates_the_simulated_drive(name: str) -> None:
     drive = _drive(14)
-    out = _run_live(Engine(Config(), name), drive.samples())
+    cfg = from_dict({"pf": {"particles": 300}})  # fewer particles: keeps the suite fast
+    out = _run_live(Engine(cfg, name), drive.samples())
     st = [s for s in _states(out) if s.mode == "navigating"]
     assert len(st) > 1000
     errs = []

@@ -188,7 +188,7 @@ def test_ikf_counts_distance_only_after_three_active_epochs() -> None:
     assert d == 0.0
     # driving at 10 m/s with vibration 0.3 m/s^2: the first two epochs still count zero
     counted = []
-    for k in range(10):
+    for _k in range(10):
         pos = pos + np.array([10.0, 0.0])
         for _ in range(50):
             rule.accumulate(rng.normal(0, 0.3))

@@ -213,6 +213,21 @@ def test_cli_dry_run_prints_the_plan(circle: Path, capsys: pytest.CaptureFixture
     assert "navigation start at 24.25 s" in out and "| kf-gins | 10 | 90 | 100 |" in out and "sliding" not in out
 
 
+def test_cli_config_overrides_the_stored_one(circle: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("navd.engine")
+    toml = tmp_path / "navd.toml"
+    toml.write_text("[engine]\nrate_hz = 25.0\nseed = 9\n")
+    args = ["evaluate", str(circle), "--filters", "baseline", "--outage-length", "10", "--outage-starts", "60", "--json"]
+    assert main([*args, "--config", str(toml)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["config_source"] == "given" and doc["seed"] == 9
+    # 25 Hz states instead of 50 Hz: half the samples in the 10 s window
+    assert doc["cases"][0]["n_samples"] == pytest.approx(250, abs=2)
+    assert main([*args, "--seed", "4"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["config_source"] == "recording" and doc["seed"] == 4 and doc["cases"][0]["n_samples"] == pytest.approx(500, abs=2)
+
+
 def test_cli_usage_errors(circle: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["evaluate", str(tmp_path / "missing.mcap")]) == 2
     assert main(["evaluate", str(circle), "--filters", "kalman9000"]) == 2
@@ -225,23 +240,24 @@ def test_cli_usage_errors(circle: Path, tmp_path: Path, capsys: pytest.CaptureFi
 
 # --------------------------------------------------------------------------- regression on the bundled real drive
 #
-# Measured with (2026-12-14, this tree):
+# Measured with (2026-12-14, this tree; the first three starts of the default KF-GINS plan):
 #   navd evaluate navd/data/drive_0708.mcap --filters baseline,ukf,aekf --outage-length 10 30 \
-#        --outage-starts 110,170,230 --seed 1 --json
+#        --outage-starts 120,180,240 --seed 1 --json
 # summary "custom/<L>s": vel_rmse_kmh (RMS over the 3 outages) / pos_max_m_rms (RMS of the max horizontal error)
-#   baseline 10 s 20.04 / 50.87   30 s 31.44 / 227.52   (GNSS-only, no IMU: deterministic, checked to 2 %)
-#   ukf      10 s  3.96 /  8.97   30 s 12.31 /  43.66
-#   aekf     10 s  3.61 /  8.20   30 s 13.53 /  81.99
+#   baseline 10 s 21.55 / 55.90   30 s 30.03 / 216.98   (GNSS-only, no IMU: deterministic, checked to 2 %)
+#   ukf      10 s  3.42 /  7.77   30 s 10.92 /  69.25
+#   aekf     10 s  3.15 /  8.57   30 s  5.95 /  41.12
 # Thresholds: the measured figures plus a 50 % margin (rounded up), so that ordinary filter tuning passes and a
 # broken filter, frame or metric fails.  Re-measure with the command above after an intended change.
 MEASURED = {
-    "baseline": {10.0: (20.04, 50.87), 30.0: (31.44, 227.52)},
-    "ukf": {10.0: (3.96, 8.97), 30.0: (12.31, 43.66)},
-    "aekf": {10.0: (3.61, 8.20), 30.0: (13.53, 81.99)},
+    "baseline": {10.0: (21.55, 55.90), 30.0: (30.03, 216.98)},
+    "ukf": {10.0: (3.42, 7.77), 30.0: (10.92, 69.25)},
+    "aekf": {10.0: (3.15, 8.57), 30.0: (5.95, 41.12)},
 }
+MARGIN = 1.5
 THRESHOLDS = {  # vel_rmse_kmh, pos_max_m_rms
-    "ukf": {10.0: (6.0, 14.0), 30.0: (19.0, 66.0)},
-    "aekf": {10.0: (5.5, 12.5), 30.0: (20.5, 123.0)},
+    f: {length: (math.ceil(v * MARGIN * 10) / 10, math.ceil(p * MARGIN)) for length, (v, p) in by_len.items()}
+    for f, by_len in MEASURED.items() if f != "baseline"
 }
 
 
@@ -251,7 +267,7 @@ def test_regression_bundled_drive_filters_beat_the_baseline(capsys: pytest.Captu
     from navd.data import bundled_drive_path
 
     rc = main(["evaluate", str(bundled_drive_path()), "--filters", "baseline,ukf,aekf", "--outage-length", "10", "30",
-               "--outage-starts", "110,170,230", "--seed", "1", "--json", "--jobs", "2"])
+               "--outage-starts", "120,180,240", "--seed", "1", "--json", "--jobs", "2"])
     assert rc == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["config_source"] == "recording" and doc["seed"] == 1

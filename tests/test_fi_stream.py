@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import struct
 
 from hypothesis import HealthCheck, assume, given, settings
@@ -10,7 +11,8 @@ from hypothesis import strategies as st
 from firmware_interface import legacy, sdk
 from firmware_interface.sdk_stream import Dropped, SdkStreamDecoder
 
-FAST = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# NAVD_HYPOTHESIS_EXAMPLES=2000 for a longer hunt; the default keeps the suite fast
+FAST = settings(max_examples=int(os.environ.get("NAVD_HYPOTHESIS_EXAMPLES", "150")), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 floats9 = st.lists(st.floats(width=32, allow_nan=False, allow_infinity=False), min_size=9, max_size=9)
 
@@ -224,7 +226,9 @@ def test_legacy_stream(counts: list[list[int]], length: int, garbage: bytes, chu
     d = legacy.LegacyStreamDecoder(length)
     out = [o for i in range(0, len(stream), chunk) for o in d.feed(stream[i:i + chunk])] + d.flush()
     assert [o for o in out if not isinstance(o, int)] == pkts
-    # garbage in front: lock within three packets, everything after in order
+    # garbage in the middle: lock within three packets, everything after in order (data bytes
+    # equal to the sync byte can fake a lock; with one sync byte and no checksum nothing prevents that)
+    assume(all(legacy.SYNC not in f[1:] for f in frames) and legacy.SYNC not in garbage)
     h = len(pkts) // 2
     stream2 = b"".join(frames[:h]) + garbage + b"".join(frames[h:])
     d2 = legacy.LegacyStreamDecoder(length)

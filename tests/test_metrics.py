@@ -212,3 +212,15 @@ def test_baseline_differences_positions_without_receiver_velocity() -> None:
     c.predict(_step(2.0, 1.0))
     assert c.solution().pos_enu_m[0] == pytest.approx(4.0)
     assert flt.solution().pos_enu_m[0] == pytest.approx(2.0)  # the copy is independent
+
+
+def test_reference_stats_of_a_circle_with_a_stop() -> None:
+    t = np.arange(0.0, 40.0, 0.25)
+    ref = circle_reference(t)  # 10 m/s on a 100 m circle: 0.1 rad/s = 5.73 deg/s
+    still = t >= 30.0
+    ref.vel_en_mps[still] = 0.0
+    ref.en_m[still] = ref.en_m[np.argmax(still) - 1]
+    s = metrics.reference_stats(ref, 0.0, 40.0)
+    assert s["distance_m"] == pytest.approx(10.0 * 29.75, rel=0.01)
+    assert s["turn_deg"] == pytest.approx(math.degrees(0.1 * 29.75), rel=0.01)
+    assert s["stopped_s"] == pytest.approx(9.75, abs=0.01)

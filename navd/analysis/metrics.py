@@ -300,6 +300,23 @@ def score_window(sol: Track, ref: Track, start_s: float, end_s: float) -> Window
     )
 
 
+def reference_stats(ref: Track, start_s: float, end_s: float, stopped_below_mps: float = 0.5) -> dict[str, float]:
+    """What the car did in a window (to tell easy outages from hard ones): distance (m), mean speed (m/s),
+    total course change while moving faster than ``COURSE_MIN_SPEED_MPS`` (deg) and time stopped (s)."""
+    w = ref.window(start_s, end_s)
+    if len(w) < 2:
+        return {"distance_m": 0.0, "mean_speed_mps": 0.0, "turn_deg": 0.0, "stopped_s": 0.0}
+    sp = w.speed_mps
+    dt = np.diff(w.t_s)
+    course = np.degrees(np.arctan2(w.vel_en_mps[:, 0], w.vel_en_mps[:, 1]))
+    moving = (sp[1:] >= COURSE_MIN_SPEED_MPS) & (sp[:-1] >= COURSE_MIN_SPEED_MPS)
+    turn = float(np.sum(np.abs(heading_diff_deg(course[1:], course[:-1]))[moving]))
+    stopped = float(np.sum(dt[(sp[1:] < stopped_below_mps) & (sp[:-1] < stopped_below_mps)]))
+    span = float(w.t_s[-1] - w.t_s[0])
+    dist = path_length_m(w.en_m)
+    return {"distance_m": dist, "mean_speed_mps": dist / span if span > 0 else 0.0, "turn_deg": turn, "stopped_s": stopped}
+
+
 def _vals(cases: Iterable[dict[str, Any]], key: str) -> np.ndarray:
     return np.array([c[key] for c in cases if c.get(key) is not None], dtype=float)
 

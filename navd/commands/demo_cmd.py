@@ -32,7 +32,7 @@ from navd.errors import UsageError
 
 log = logging.getLogger("navd.demo")
 
-DEFAULT_START_AT_S = 35.0
+DEFAULT_START_AT_S = 30.0
 FAULT_KINDS = ("gnss-silence", "imu-unplug", "gnss-unplug")
 
 
@@ -43,7 +43,7 @@ def register(sub: Any) -> None:
     p.add_argument("--record-dir", default="recordings", metavar="DIR", help="recordings directory (default ./recordings)")
     p.add_argument("--speed", type=float, default=1.0, metavar="X", help="drive playback speed factor (default 1)")
     p.add_argument("--start-at", type=float, default=DEFAULT_START_AT_S, metavar="S",
-                   help=f"start S seconds into the drive (default {DEFAULT_START_AT_S:g}: about 15 s of standstill "
+                   help=f"start S seconds into the drive (default {DEFAULT_START_AT_S:g}: about 8 s of standstill "
                    "for the alignment, then the car drives off)")
     p.add_argument("--config", metavar="PATH", help="TOML merged over the drive's stored configuration")
     p.add_argument("--listen", metavar="ENDPOINT", help="Zenoh listen endpoint (default tcp/127.0.0.1:7447)")

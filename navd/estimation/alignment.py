@@ -69,16 +69,18 @@ class WindowStats:
             self.s = [0.0] * len(v)
             self.s2 = [0.0] * len(v)
         ref, s, s2 = self.ref, self.s, self.s2
-        d = tuple(v[i] - ref[i] for i in range(len(v)))
-        self.buf.append(d)
-        for i, x in enumerate(d):
-            s[i] += x
-            s2[i] += x * x
+        d = [a - b for a, b in zip(v, ref, strict=True)]
+        self.buf.append(tuple(d))
         if len(self.buf) > self.n:
             o = self.buf.popleft()
-            for i, x in enumerate(o):
-                s[i] -= x
-                s2[i] -= x * x
+            for i, x in enumerate(d):
+                y = o[i]
+                s[i] += x - y
+                s2[i] += x * x - y * y
+        else:
+            for i, x in enumerate(d):
+                s[i] += x
+                s2[i] += x * x
 
     @property
     def full(self) -> bool:

@@ -23,17 +23,22 @@ def lla_to_ecef(lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
 
 
 def ecef_to_lla(xyz: np.ndarray | tuple[float, float, float]) -> tuple[float, float, float]:
-    """ECEF metres -> geodetic (deg, deg, m); Bowring's method with two refinements (sub-mm)."""
+    """ECEF metres -> geodetic (deg, deg, m): Bowring's closed form + one Newton refinement (< 1e-6 m)."""
     x, y, z = float(xyz[0]), float(xyz[1]), float(xyz[2])
     lon = math.atan2(y, x)
     p = math.hypot(x, y)
-    lat = math.atan2(z, p * (1.0 - WGS84_E2))
-    alt = 0.0
-    for _ in range(3):
+    b = WGS84_A_M * (1.0 - WGS84_F)
+    ep2 = (WGS84_A_M * WGS84_A_M - b * b) / (b * b)
+    th = math.atan2(z * WGS84_A_M, p * b)
+    st, ct = math.sin(th), math.cos(th)
+    lat = math.atan2(z + ep2 * b * st * st * st, p - WGS84_E2 * WGS84_A_M * ct * ct * ct)
+    for _ in range(2):
         s = math.sin(lat)
         n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * s * s)
-        alt = p / math.cos(lat) - n if abs(lat) < 1.4 else z / s - n * (1.0 - WGS84_E2)
-        lat = math.atan2(z, p * (1.0 - WGS84_E2 * n / (n + alt)))
+        lat = math.atan2(z + WGS84_E2 * n * s, p)
+    s, c = math.sin(lat), math.cos(lat)
+    n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * s * s)
+    alt = p / c - n if abs(c) > 1e-3 else z / s - n * (1.0 - WGS84_E2)
     return math.degrees(lat), math.degrees(lon), alt
 
 

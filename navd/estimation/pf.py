@@ -147,7 +147,7 @@ class PfFilter(UkfFilter):
         super().__init__(setup)
         p = setup.config.pf if setup.config is not None else None
         self.core = ParticleCore(
-            9, p.particles if p else 400, setup.seed, p.ess_threshold if p else 0.5, p.roughening if p else 1.0,
+            9, p.particles if p else 1000, setup.seed, p.ess_threshold if p else 0.5, p.roughening if p else 1.0,
             angles=(PSI,),
         )
         self.core.on_reset = lambda d: self._event("filter.reset", "pf: " + d)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -43,11 +44,11 @@ class SimDrive:
     biases: dict[str, np.ndarray] = field(default_factory=dict)
     mag: np.ndarray | None = None  # (n, 3) body frame, uT
 
-    def samples(self) -> list[object]:
+    def samples(self) -> list[Any]:
         """navd sample objects (ImuSample, GnssFix) in time order."""
         from navd.samples import GnssFix, ImuSample
 
-        out: list[tuple[float, int, object]] = []
+        out: list[tuple[float, int, Any]] = []
         for i in range(len(self.t_imu)):
             mag = [float(v) for v in self.mag[i]] if self.mag is not None else None
             out.append((float(self.t_imu[i]), 0, ImuSample(

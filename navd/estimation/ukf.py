@@ -75,10 +75,16 @@ class UnscentedCore:
         """Hook after x/P were set from outside (the particle core resamples there)."""
 
     def _chol(self, P: np.ndarray) -> np.ndarray:
+        try:  # fast path: P is kept symmetric by predict/update
+            L = np.linalg.cholesky(self.c * P)
+            if math.isfinite(float(L.sum())):
+                return L
+        except np.linalg.LinAlgError:
+            pass
         P = 0.5 * (P + P.T)
         if np.all(np.isfinite(P)) and np.all(np.isfinite(self.x)):
             scale = max(float(np.mean(np.diag(P))), 1e-300)
-            for jitter in (0.0, 1e-12, 1e-9, 1e-6):
+            for jitter in (1e-12, 1e-9, 1e-6):
                 try:
                     return np.linalg.cholesky(self.c * (P + np.eye(self.n) * (jitter * scale)))
                 except np.linalg.LinAlgError:
@@ -144,7 +150,7 @@ class UnscentedCore:
         return res
 
     def _check(self) -> None:
-        if not (np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.P))) or np.any(np.diag(self.P) < 0):
+        if not math.isfinite(float(self.P.trace()) + float(self.x.sum())) or float(self.P.diagonal().min()) < 0.0:
             self.resets += 1
             self.x = np.where(np.isfinite(self.x), self.x, 0.0)
             self.P = self.P0.copy()
@@ -188,32 +194,51 @@ class UkfFilter(NavFilter):
         self.static_f = np.zeros(3)
         self.gyro_bias_xy = np.zeros(2)
         self.gravity_comp = bool(cfg.fusion.gravity_compensation) if cfg is not None else False
+        self._lin_cache: dict[tuple[float, bool], np.ndarray] = {}
+        self._q_cache: dict[tuple[float, bool], np.ndarray] = {}
 
     # -- model
+    def _lin(self, T: float, stationary: bool) -> np.ndarray:
+        """Linear part of the transition as a matrix acting on row vectors (cached per dt)."""
+        key = (T, stationary)
+        M = self._lin_cache.get(key)
+        if M is None:
+            A = np.zeros((9, 9))  # column form: x' = A x + c
+            A[BAX, BAX], A[BAY, BAY], A[BG, BG] = self.beta
+            if not stationary:
+                A[AX, BAX] = A[AY, BAY] = A[WZ, BG] = -1.0
+                A[VX, BAX] = A[VY, BAY] = A[PSI, BG] = -T
+            A[VX, VX] = A[VY, VY] = A[PSI, PSI] = 1.0
+            M = A.T.copy()
+            if len(self._lin_cache) > 64:
+                self._lin_cache.clear()
+            self._lin_cache[key] = M
+        return M
+
     def _fx(self, S: np.ndarray) -> np.ndarray:
         T = self.dt
-        out = np.empty_like(S)
-        out[:, BAX] = self.beta[0] * S[:, BAX]
-        out[:, BAY] = self.beta[1] * S[:, BAY]
-        out[:, BG] = self.beta[2] * S[:, BG]
-        if self.stationary:
-            out[:, AX] = 0.0
-            out[:, AY] = 0.0
-            out[:, WZ] = 0.0
-        else:
-            out[:, AX] = self.f[0] - S[:, BAX]
-            out[:, AY] = self.f[1] - S[:, BAY]
-            out[:, WZ] = self.w[2] - S[:, BG]
-        if self.rotating:
-            out[:, VX] = S[:, VX] + T * (out[:, AX] + out[:, WZ] * S[:, VY])
-            out[:, VY] = S[:, VY] + T * (out[:, AY] - out[:, WZ] * S[:, VX])
-        else:
-            out[:, VX] = S[:, VX] + T * out[:, AX]
-            out[:, VY] = S[:, VY] + T * out[:, AY]
-        out[:, PSI] = S[:, PSI] + T * out[:, WZ]
+        out = S @ self._lin(T, self.stationary)
+        if not self.stationary:
+            f, g = self.f, self.w
+            c = np.array([0.0, 0.0, f[0], f[1], T * f[0], T * f[1], 0.0, g[2], T * g[2]])
+            out += c
+            if self.rotating:  # w x v of the rotating vehicle frame (uses the predicted rate)
+                wz = out[:, WZ]
+                out[:, VX] += T * wz * S[:, VY]
+                out[:, VY] -= T * wz * S[:, VX]
         return out
 
     def _Q(self, dt: float) -> np.ndarray:
+        key = (dt, self.stationary)
+        Q = self._q_cache.get(key)
+        if Q is None:
+            Q = self._make_q(dt)
+            if len(self._q_cache) > 64:
+                self._q_cache.clear()
+            self._q_cache[key] = Q
+        return Q
+
+    def _make_q(self, dt: float) -> np.ndarray:
         n = self.setup.noise
         qa = n.accel_var_mean(dt)
         qg = n.gyro_var_mean(dt)

@@ -17,8 +17,7 @@ class StandstillDetector:
     def __init__(self, rate_hz: float, window_s: float, accel_std_max: float, gyro_std_max_radps: float,
                  gnss_speed_max: float, wheel_speed_max: float, fresh_s: float = 1.5) -> None:
         n = max(2, int(round(window_s * rate_hz)))
-        self.f = WindowStats(n)
-        self.w = WindowStats(n)
+        self.fw = WindowStats(n)  # f_x, f_y, f_z, w_x, w_y, w_z
         self.accel_std_max = accel_std_max
         self.gyro_std_max = gyro_std_max_radps
         self.gnss_speed_max = gnss_speed_max
@@ -30,12 +29,12 @@ class StandstillDetector:
         self.accel_std = math.nan
         self.gyro_std = math.nan
 
-    def push_imu(self, f: tuple[float, float, float], w: tuple[float, float, float]) -> None:
-        self.f.push(f)
-        self.w.push(w)
-        if self.f.full:
-            self.accel_std = max(self.f.std_list())
-            self.gyro_std = max(self.w.std_list())
+    def push_imu(self, f: tuple[float, ...], w: tuple[float, ...]) -> None:
+        self.fw.push(f + w)
+        if self.fw.full:
+            sd = self.fw.std_list()
+            self.accel_std = max(sd[0], sd[1], sd[2])
+            self.gyro_std = max(sd[3], sd[4], sd[5])
             # hysteresis: once quiet, stay quiet until 1.5 x the thresholds (no flicker at the edge)
             k = 1.5 if self.imu_quiet else 1.0
             self.imu_quiet = self.accel_std < k * self.accel_std_max and self.gyro_std < k * self.gyro_std_max

@@ -57,6 +57,15 @@ class InsEkf:
         self.last_omega_b: Vec3 = (0.0, 0.0, 0.0)  # compensated rate, rad/s
         self.last_f_b: Vec3 = (0.0, 0.0, 0.0)  # compensated specific force, m/s^2
         self.n_updates = 0
+        # adaptive vibration noise: running mean of squared step-to-step changes of the
+        # compensated rate and specific force (per body axis)
+        self._vib_w = [0.0, 0.0, 0.0]
+        self._vib_f = [0.0, 0.0, 0.0]
+        self._vib_dt = 0.0
+        self._prev_wf: tuple[float, float, float, float, float, float] | None = None
+        # at standstill the heading is held: no gyro integration into yaw, no heading error growth
+        self.hold_heading = False
+        self.hold_yaw = 0.0
 
     # ------------------------------------------------------------------ setup
     def _init_constant_blocks(self) -> None:
@@ -139,8 +148,27 @@ class InsEkf:
             return
         dth, dv = compensate(self.x, dth_raw, dv_raw, dt)
         mechanise(self.x, dth, dv, dt)
-        self.last_omega_b = (dth[0] / dt, dth[1] / dt, dth[2] / dt)
-        self.last_f_b = (dv[0] / dt, dv[1] / dt, dv[2] / dt)
+        if self.hold_heading:
+            self._clamp_yaw()
+        w0, w1, w2 = dth[0] / dt, dth[1] / dt, dth[2] / dt
+        f0, f1, f2 = dv[0] / dt, dv[1] / dt, dv[2] / dt
+        self.last_omega_b = (w0, w1, w2)
+        self.last_f_b = (f0, f1, f2)
+        if self.p.adaptive_vibration:
+            pw = self._prev_wf
+            if pw is not None and dt > 0.002:
+                a = math.exp(-dt / self.p.vibration_tau_s)
+                b = 1.0 - a
+                vw, vf = self._vib_w, self._vib_f
+                vw[0] = a * vw[0] + b * (w0 - pw[0]) ** 2
+                vw[1] = a * vw[1] + b * (w1 - pw[1]) ** 2
+                vw[2] = a * vw[2] + b * (w2 - pw[2]) ** 2
+                vf[0] = a * vf[0] + b * (f0 - pw[3]) ** 2
+                vf[1] = a * vf[1] + b * (f1 - pw[4]) ** 2
+                vf[2] = a * vf[2] + b * (f2 - pw[5]) ** 2
+                self._vib_dt = a * self._vib_dt + b * dt
+            if dt > 0.002:  # split intervals (GNSS epochs) are too short to tell noise
+                self._prev_wf = (w0, w1, w2, f0, f1, f2)
         a, b = self._acc_dth, self._acc_dv
         a[0] += dth[0]
         a[1] += dth[1]
@@ -164,9 +192,35 @@ class InsEkf:
         self._acc_dth = [0.0, 0.0, 0.0]
         self._acc_dv = [0.0, 0.0, 0.0]
         Phi = self.transition(w, f, dt)
-        P = Phi @ self.P @ Phi.T
-        P[np.diag_indices(NX)] += self._qc * dt
-        self.P = P
+        if self.hold_heading:
+            Phi[IA + 2, :] = 0.0
+            Phi[IA + 2, IA + 2] = 1.0
+        self.P = self.add_process_noise(Phi @ self.P @ Phi.T, dt)
+
+    def add_process_noise(self, P: np.ndarray, dt: float) -> np.ndarray:
+        """Add the discrete process noise of an interval dt to P (in place) and return it."""
+        q = self._qc * dt
+        if self.p.adaptive_vibration and self._vib_dt > 0.0:
+            # white-noise density per body axis from the step-to-step changes: sigma_step^2 * dt_step
+            # (a change of two independent samples has twice the variance); never below the configured
+            C = self.dcm()
+            kd = 0.5 * self._vib_dt
+            qa = np.maximum(np.array(self._vib_w) * kd, self._qc[IA])
+            qv = np.maximum(np.array(self._vib_f) * kd, self._qc[IV])
+            q = q.copy()
+            q[IA:IA + 3] = 0.0
+            q[IV:IV + 3] = 0.0
+            Qa = (C * qa) @ C.T * dt
+            if self.hold_heading:
+                Qa[2, :] = 0.0
+                Qa[:, 2] = 0.0
+            P[IA:IA + 3, IA:IA + 3] += Qa
+            P[IV:IV + 3, IV:IV + 3] += (C * qv) @ C.T * dt
+        if self.hold_heading:
+            q = q.copy()
+            q[IA + 2] = 0.0
+        P[np.diag_indices(NX)] += q
+        return P
 
     def transition(self, w_b: Vec3, f_b: Vec3, dt: float) -> np.ndarray:
         """First-order discrete transition I + F dt of the error state."""
@@ -201,12 +255,15 @@ class InsEkf:
         return self._I + F * dt
 
     # ------------------------------------------------------ measurement update
-    def update(self, y: np.ndarray, H: np.ndarray, R: np.ndarray, gate_sd: float | None, per_row: bool = False) -> tuple[bool, float]:
+    def update(self, y: np.ndarray, H: np.ndarray, R: np.ndarray, gate_sd: float | None, per_row: bool = False,
+               gate_floor: float = 0.0) -> tuple[bool, float]:
         """Joseph-form update with innovation y = predicted - measured; returns (accepted, test ratio).
 
         The test ratio is max_i y_i^2 / (gate^2 S_ii) (PX4 convention): > 1 rejects
         the measurement, or with ``per_row`` (independent pseudo-measurements) only
-        the rows that fail.
+        the rows that fail.  ``gate_floor`` is a lower bound of the innovation std
+        used for gating only (a pseudo-measurement that must still be able to pull a
+        too-confident state).
         """
         self.flush_covariance()
         P = self.P
@@ -214,7 +271,7 @@ class InsEkf:
         S = H @ PHt + R
         ratio = 0.0
         if gate_sd is not None:
-            r = y * y / (gate_sd * gate_sd * np.diag(S))
+            r = y * y / (gate_sd * gate_sd * np.maximum(np.diag(S), gate_floor * gate_floor))
             ratio = float(np.max(r))
             if ratio > 1.0:
                 if not per_row or bool(np.all(r > 1.0)):
@@ -267,9 +324,17 @@ class InsEkf:
             x.sg[i] = min(max(x.sg[i] + d[ISG + i], -ls), ls)
             x.sa[i] = min(max(x.sa[i] + d[ISA + i], -ls), ls)
         x.s_odo = min(max(x.s_odo + d[ISO], -0.2), 0.2)
-        if p.estimate_mounting:
+        if p.estimate_mounting and not self.hold_heading:  # (not observable at standstill)
             x.mount[0] += d[IM]
             x.mount[1] += d[IM + 1]
+        if self.hold_heading:
+            self._clamp_yaw()
+
+    def _clamp_yaw(self) -> None:
+        c = quat_to_dcm(self.x.q)
+        d = self.hold_yaw - math.atan2(c[1][0], c[0][0])
+        d = (d + math.pi) % (2.0 * math.pi) - math.pi
+        self.x.q = qnormalize(qmul(rotvec_to_quat(0.0, 0.0, d), self.x.q))
 
     # ------------------------------------------------------------ accessors
     def dcm(self) -> np.ndarray:

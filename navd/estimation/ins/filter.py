@@ -56,7 +56,8 @@ def params_from_setup(setup: FilterSetup) -> InsParams:
             accel_bias_tau_s=n.accel_bias_tau_s,
             gyro_bias_tau_s=n.gyro_bias_tau_s,
         )
-    lever = tuple(float(v) for v in np.asarray(setup.lever_arm_m, dtype=float).reshape(3))
+    la = np.asarray(setup.lever_arm_m, dtype=float).reshape(3)
+    lever = (float(la[0]), float(la[1]), float(la[2]))
     if any(lever):
         from dataclasses import replace
 
@@ -86,7 +87,13 @@ class InsFilter(NavFilter):
         self._hold: tuple[float, float, float] | None = None  # lat, lon, h held at standstill
         self._hold_yaw: float | None = None
         self._rate_sum = [0.0, 0.0, 0.0]
+        self._rate_sq = [0.0, 0.0, 0.0]
         self._rate_dt = 0.0
+        self._rate_n = 0
+        self._t_mag = -math.inf
+        self._moving_veto = False
+        self._zupt_n = 0
+        self._t_stop_end = -math.inf
         self.last_ratio: dict[str, float] = {}
         self.counters: dict[str, int] = {}
         self.distance_m = 0.0
@@ -136,15 +143,25 @@ class InsFilter(NavFilter):
         x = self.kf.x
         if self.stationary:
             w = self.kf.last_omega_b
-            self._rate_sum[0] += w[0] * dt
-            self._rate_sum[1] += w[1] * dt
-            self._rate_sum[2] += w[2] * dt
+            rs, rq = self._rate_sum, self._rate_sq
+            rs[0] += w[0] * dt
+            rs[1] += w[1] * dt
+            rs[2] += w[2] * dt
+            rq[0] += w[0] * w[0] * dt
+            rq[1] += w[1] * w[1] * dt
+            rq[2] += w[2] * w[2] * dt
             self._rate_dt += dt
+            self._rate_n += 1
             if self._hold is not None:
                 x.lat, x.lon, x.h = self._hold
         else:
             self.distance_m += math.hypot(x.v[0], x.v[1]) * dt
             self._maybe_nhc()
+        if self.p.use_magnetometer and step.mag_ut is not None and self.t - self._t_mag >= 1.0 / self.p.mag_rate_hz:
+            self._t_mag = self.t
+            m = step.mag_ut
+            yaw_m = aiding.mag_yaw(self.kf, (float(m[0]), float(m[1]), float(m[2])), self.p.mag_declination_rad)
+            self.update_heading(self.t, yaw_m, self.p.mag_sigma_rad, self.p.mag_gate_sd)
 
     def _maybe_nhc(self) -> None:
         p = self.p
@@ -269,29 +286,43 @@ class InsFilter(NavFilter):
         return _result("wheel.speed", ok, ratio, y)
 
     def update_zero_velocity(self, t: float, std_mps: float) -> UpdateResult:
-        if not self.initialized:
+        if not self.initialized or self._moving_veto:
             return _result("zvu.velocity", False, 0.0)
         y, H, R = aiding.zupt(self.kf, max(std_mps, 1e-4))
-        ok, ratio = self.kf.update(y, H, R, None)
+        # once the stop has settled (ZVU accepted for a while) a ZVU that no longer fits means
+        # the car pulls away before the standstill detector noticed: release the holds at once
+        gate = self.p.pseudo_gate_sd if self._zupt_n >= 5 else None
+        ok, ratio = self.kf.update(y, H, R, gate, gate_floor=0.03)
+        if not ok:
+            self._moving_veto = True
+            self._release_holds()
+            self._event("ins.moving", f"zero-velocity update rejected (test ratio {ratio:.1f}): moving")
+        else:
+            self._zupt_n += 1
         self._count("zvu.velocity", ok, ratio)
         return _result("zvu.velocity", ok, ratio, y)
 
     def update_zero_rate(self, t: float, std_radps: float) -> UpdateResult:
         """Zero angular rate (learns the 3-axis gyro bias) and heading hold while stopped."""
-        if not self.initialized:
+        if not self.initialized or self._moving_veto:
             return _result("zvu.rate", False, 0.0)
+        sig = [std_radps] * 3
         if self._rate_dt > 0.0:
-            w = (self._rate_sum[0] / self._rate_dt, self._rate_sum[1] / self._rate_dt, self._rate_sum[2] / self._rate_dt)
+            T = self._rate_dt
+            w = (self._rate_sum[0] / T, self._rate_sum[1] / T, self._rate_sum[2] / T)
+            # vibration: the std of the mean rate over the window, per axis (never below std_radps)
+            n = max(self._rate_n, 1)
+            sig = [max(std_radps, 2.0 * math.sqrt(max(self._rate_sq[i] / T - w[i] * w[i], 0.0) / n)) for i in range(3)]
         else:
             w = self.kf.last_omega_b
         self._rate_sum = [0.0, 0.0, 0.0]
+        self._rate_sq = [0.0, 0.0, 0.0]
         self._rate_dt = 0.0
-        y, H, R = aiding.zaru(self.kf, w, max(std_radps, 1e-6))
-        ok, ratio = self.kf.update(y, H, R, self.p.pseudo_gate_sd)
+        self._rate_n = 0
+        y, H, R = aiding.zaru(self.kf, w, 1.0)
+        R = np.diag(np.square(np.maximum(sig, 1e-6)))
+        ok, ratio = self.kf.update(y, H, R, self.p.pseudo_gate_sd, per_row=True, gate_floor=0.5 * DEG)
         self._count("zvu.rate", ok, ratio)
-        if self.stationary and self._hold_yaw is not None and self.heading_known:
-            yh, Hh, Rh = aiding.heading(self.kf, self._hold_yaw, self.p.heading_hold_sigma_rad)
-            self.kf.update(yh, Hh, Rh, None)
         return _result("zvu.rate", ok, ratio, y)
 
     def update_heading(self, t: float, heading_rad: float, std_rad: float, gate_sd: float | None = None) -> UpdateResult:
@@ -303,16 +334,39 @@ class InsFilter(NavFilter):
         self._count("mag.heading", ok, ratio)
         return _result("mag.heading", ok, ratio, y)
 
+    def _release_holds(self) -> None:
+        self.kf.flush_covariance()
+        self._hold = None
+        self._hold_yaw = None
+        self.kf.hold_heading = False
+        self.stationary = False
+
     def set_stationary(self, t: float, stationary: bool) -> None:
+        if not stationary:
+            if self.stationary or self._moving_veto:
+                self._t_stop_end = t
+            self._moving_veto = False
+        elif not self.stationary and not self._moving_veto and t - self._t_stop_end > 3.0:
+            self._zupt_n = 0  # a new stop (not a flicker of the detector right after one): settle first
+        if self._moving_veto:
+            return  # the engine still says stopped, the filter saw the car move: stay released
         if stationary and not self.stationary and self.initialized:
             x = self.kf.x
             self._hold = (x.lat, x.lon, x.h)
             self._hold_yaw = aiding.yaw_of(self.kf.dcm())
+            self.kf.flush_covariance()
+            self.kf.hold_heading = self.heading_known
+            self.kf.hold_yaw = self._hold_yaw
             self._rate_sum = [0.0, 0.0, 0.0]
+            self._rate_sq = [0.0, 0.0, 0.0]
             self._rate_dt = 0.0
+            self._rate_n = 0
         elif not stationary:
+            if self.stationary:
+                self.kf.flush_covariance()
             self._hold = None
             self._hold_yaw = None
+            self.kf.hold_heading = False
         super().set_stationary(t, stationary)
 
     def reset_heading(self, t: float, heading_rad: float, std_rad: float) -> None:

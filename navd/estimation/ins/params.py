@@ -12,9 +12,9 @@ DEG = math.pi / 180.0
 @dataclass(frozen=True)
 class InsParams:
     # --- IMU noise (continuous-time densities, SI)
-    accel_vrw_mps_sqrts: float = 0.06 / 60.0  # velocity random walk, m/s/sqrt(s)
-    gyro_arw_rad_sqrts: float = 2.3 * DEG / 60.0  # angle random walk, rad/sqrt(s)
-    accel_bias_sigma_mps2: float = 2.9e-4  # Gauss-Markov steady-state sigma
+    accel_vrw_mps_sqrts: float = 0.03  # velocity random walk (sensor + vibration), m/s/sqrt(s)
+    gyro_arw_rad_sqrts: float = 0.03 * DEG  # angle random walk (sensor + vibration), rad/sqrt(s)
+    accel_bias_sigma_mps2: float = 0.01  # Gauss-Markov steady-state sigma
     gyro_bias_sigma_radps: float = 75.0 * DEG / 3600.0
     accel_bias_tau_s: float = 300.0
     gyro_bias_tau_s: float = 300.0
@@ -30,7 +30,7 @@ class InsParams:
     scale_limit: float = 0.05
     # --- aiding
     nhc_sigma_mps: float = 0.1  # lateral and vertical vehicle velocity pseudo-measurement
-    nhc_sigma_vert_mps: float = 0.1  # vertical part (suspension motion at the IMU is larger)
+    nhc_sigma_vert_mps: float = 0.5  # vertical part (suspension motion at the IMU is larger)
     nhc_rate_hz: float = 10.0
     nhc_min_speed_mps: float = 1.0
     nhc_max_yaw_rate_radps: float = 30.0 * DEG
@@ -47,7 +47,7 @@ class InsParams:
     gnss_vel_delay_s: float = 0.0  # extra lag of the receiver velocity behind its position
     use_gnss_velocity: bool = True
     gate_sd: float = 5.0  # innovation gate (standard deviations) for GNSS
-    pseudo_gate_sd: float = 8.0  # gate for NHC / odometer
+    pseudo_gate_sd: float = 3.0  # gate for NHC / odometer
     admission_s: float = 3.0  # seconds of continuous good fixes before GNSS is used
     glitch_reset_s: float = 7.0  # reset to GNSS after this long of rejected fixes
     max_h_std_m: float = 30.0  # fixes reporting more are not admitted
@@ -78,29 +78,39 @@ class InsParams:
     mag_declination_rad: float = 0.0
     mag_sigma_rad: float = 5.0 * DEG
     mag_gate_sd: float = 3.0
+    mag_rate_hz: float = 1.0
     # --- numerics
     cov_interval_s: float = 0.02  # covariance propagation period (mechanisation runs every sample)
-    noise_scale: float = 1.0  # multiplies the IMU white-noise densities (vibration)
+    noise_scale: float = 1.0
+    adaptive_vibration: bool = True  # process noise from the measured step-to-step IMU changes (per axis)
+    vibration_tau_s: float = 1.0  # multiplies the IMU white-noise densities (vibration)
     extra: dict[str, Any] = field(default_factory=dict)
 
 
 def params_from_config(cfg: Any) -> InsParams:
-    """Map a navd Config ([noise], [imu], [gnss], [ins]) to InsParams (SI)."""
+    """Map a navd Config ([noise], [gnss], [ins], [zvu], [fusion]) to InsParams (SI).
+
+    White noise: the sensor's Allan terms from [noise] plus the [ins] vibration
+    densities, in quadrature.  Bias Gauss-Markov stds: [noise] instabilities with
+    the [ins] floors.  Correlation times from [noise].
+    """
     n = cfg.noise
     gnss = cfg.gnss
     ins = getattr(cfg, "ins", None)
+    vib_a = ins.vibration_accel_mps2_sqrthz if ins is not None else 0.0
+    vib_g = ins.vibration_gyro_degps_sqrthz * DEG if ins is not None else 0.0
     kw: dict[str, Any] = dict(
-        accel_vrw_mps_sqrts=n.accel_vrw_mps_sqrth / 60.0,
-        gyro_arw_rad_sqrts=n.gyro_arw_deg_sqrth * DEG / 60.0,
-        accel_bias_sigma_mps2=n.accel_bias_instability_mps2,
-        gyro_bias_sigma_radps=n.gyro_bias_instability_degph * DEG / 3600.0,
+        accel_vrw_mps_sqrts=math.hypot(n.accel_vrw_mps_sqrth / 60.0, vib_a),
+        gyro_arw_rad_sqrts=math.hypot(n.gyro_arw_deg_sqrth * DEG / 60.0, vib_g),
+        accel_bias_sigma_mps2=max(n.accel_bias_instability_mps2, ins.accel_bias_std_min_mps2 if ins is not None else 0.0),
+        gyro_bias_sigma_radps=max(n.gyro_bias_instability_degph, ins.gyro_bias_std_min_degph if ins is not None else 0.0)
+        * DEG / 3600.0,
         accel_bias_tau_s=n.accel_bias_tau_s,
         gyro_bias_tau_s=n.gyro_bias_tau_s,
         antenna_lever_arm_m=tuple(float(v) for v in gnss.antenna_lever_arm_m),
     )
     if ins is not None:
         kw.update(
-            noise_scale=ins.noise_scale,
             accel_scale_sigma=ins.accel_scale_ppm * 1e-6,
             gyro_scale_sigma=ins.gyro_scale_ppm * 1e-6,
             accel_scale_tau_s=ins.scale_tau_s,
@@ -110,24 +120,35 @@ def params_from_config(cfg: Any) -> InsParams:
             gyro_bias_limit_radps=ins.gyro_bias_limit_degps * DEG,
             accel_bias_limit_mps2=ins.accel_bias_limit_mps2,
             nhc_sigma_mps=ins.nhc_sigma_mps,
+            nhc_sigma_vert_mps=ins.nhc_vertical_sigma_mps,
             nhc_rate_hz=ins.nhc_rate_hz,
             nhc_min_speed_mps=ins.nhc_min_speed_mps,
             nhc_max_yaw_rate_radps=ins.nhc_max_yaw_rate_degps * DEG,
-            odo_sigma_mps=ins.odo_sigma_mps,
-            odo_scale_sigma=ins.odo_scale_sigma,
+            pseudo_gate_sd=ins.pseudo_gate_sigma,
+            odo_scale_sigma=ins.odo_scale_std,
             odo_lever_arm_m=tuple(float(v) for v in ins.odo_lever_arm_m),
             gnss_vel_delay_s=ins.gnss_vel_delay_s,
             use_gnss_velocity=ins.use_gnss_velocity,
-            gate_sd=ins.gate_sd,
-            admission_s=ins.admission_s,
-            glitch_reset_s=ins.glitch_reset_s,
-            zupt_sigma_mps=ins.zupt_sigma_mps,
-            still_accel_std_mps2=ins.still_accel_std_mps2,
-            still_gyro_std_radps=ins.still_gyro_std_degps * DEG,
             estimate_mounting=ins.estimate_mounting,
+            mount_sigma_rad=ins.mounting_std_deg * DEG,
+            mount_coarse_s=ins.mounting_coarse_s,
             align_speed_mps=ins.align_speed_mps,
-            use_magnetometer=ins.use_magnetometer,
-            mag_declination_rad=ins.mag_declination_deg * DEG,
+            heading_hold_sigma_rad=ins.heading_hold_std_deg * DEG,
+            use_magnetometer=ins.magnetometer_std_deg > 0.0,
+            mag_sigma_rad=max(ins.magnetometer_std_deg, 1e-3) * DEG,
+            mag_rate_hz=ins.magnetometer_rate_hz,
             cov_interval_s=ins.cov_interval_s,
         )
+    al = getattr(cfg, "alignment", None)
+    if al is not None:
+        kw["mag_declination_rad"] = al.mag_declination_deg * DEG
+    fu = getattr(cfg, "fusion", None)
+    if fu is not None:
+        kw.update(gnss_pos_sigma_floor_m=fu.pos_std_floor_m, gnss_vel_sigma_floor_mps=fu.vel_std_floor_mps,
+                  gate_sd=fu.gnss_gate_sigma, admission_s=fu.gnss_admit_s, glitch_reset_s=fu.reset_after_rejected_s,
+                  odo_sigma_mps=fu.wheel_std_mps)
+    zc = getattr(cfg, "zvu", None)
+    if zc is not None:
+        kw.update(zupt_sigma_mps=zc.velocity_std_mps, zupt_rate_hz=1.0 / zc.update_period_s,
+                  zaru_sigma_radps=zc.rate_std_degps * DEG)
     return InsParams(**kw)

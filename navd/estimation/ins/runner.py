@@ -71,6 +71,8 @@ class InsRunner:
     ) -> None:
         self.p = params
         self.C_vb = np.eye(3) if mounting is None else np.asarray(mounting, dtype=float)
+        self._C = tuple(tuple(float(v) for v in row) for row in self.C_vb)
+        self._n_imu = 0
         self.ukf = ukf
         self.filter: InsFilter | None = None
         self.outages = list(outages)
@@ -123,10 +125,12 @@ class InsRunner:
 
     # ---------------------------------------------------------------- IMU
     def _imu(self, s: ImuSample) -> None:
-        C = self.C_vb
+        C = self._C
         a, g = s.accel_mps2, s.gyro_radps
-        f_v = C @ np.asarray(a, dtype=float)
-        w_v = C @ np.asarray(g, dtype=float)
+        f_v = np.array((C[0][0] * a[0] + C[0][1] * a[1] + C[0][2] * a[2], C[1][0] * a[0] + C[1][1] * a[1] + C[1][2] * a[2],
+                        C[2][0] * a[0] + C[2][1] * a[1] + C[2][2] * a[2]))
+        w_v = np.array((C[0][0] * g[0] + C[0][1] * g[1] + C[0][2] * g[2], C[1][0] * g[0] + C[1][1] * g[1] + C[1][2] * g[2],
+                        C[2][0] * g[0] + C[2][1] * g[1] + C[2][2] * g[2]))
         self._win.append((f_v[0], f_v[1], f_v[2], w_v[0], w_v[1], w_v[2]))
         self._short.append((f_v[0], f_v[1], f_v[2], w_v[2]))
         self._lvl.append((f_v[0], f_v[1], f_v[2], w_v[0], w_v[1], w_v[2]))
@@ -155,7 +159,9 @@ class InsRunner:
         if s.t > tc:
             a_ = (s.t - tc) / dt
             self._step(s.t, dth * a_, dv * a_, s.t - tc)
-        self._update_still(s.t)
+        self._n_imu += 1
+        if self._n_imu % 5 == 0:  # the standstill decision every 5 samples (window statistics are costly)
+            self._update_still(s.t)
         self._output(s.t)
 
     def _step(self, t: float, dth: np.ndarray, dv: np.ndarray, dt: float) -> None:
@@ -195,9 +201,7 @@ class InsRunner:
             sh = np.asarray(self._short)
             f_s = sh[:, :3].mean(axis=0)
             bz = flt.kf.x.bg[2] if flt is not None else 0.0
-            if abs(float(sh[:, 3].mean()) - bz) > p.still_yaw_rate_radps:
-                still = False
-            elif self.still and self._still_f is not None and float(np.linalg.norm(f_s - self._still_f)) > p.still_accel_change_mps2:
+            if abs(float(sh[:, 3].mean()) - bz) > p.still_yaw_rate_radps or self.still and self._still_f is not None and float(np.linalg.norm(f_s - self._still_f)) > p.still_accel_change_mps2:
                 still = False
             elif not self.still:
                 self._still_f = mean[:3].copy()

@@ -51,6 +51,7 @@ class SimConfig:
     wheel_scale: float = 0.01
     wheel_sigma_mps: float = 0.05
     hills: bool = True
+    mount_pitch_yaw_rad: tuple[float, float] = (0.0, 0.0)  # IMU residual misalignment (filter convention)
 
 
 @dataclass
@@ -172,6 +173,11 @@ def simulate(cfg: SimConfig, seed: int) -> SimData:
 
     dth_true = incr(w_ib)
     dv_true = incr(f_b)
+    C_vb = _mount(cfg)
+    if cfg.mount_pitch_yaw_rad != (0.0, 0.0):
+        # the IMU measures in its own (misaligned) frame: v_b = C_vb^T v_v
+        dth_true = dth_true @ C_vb
+        dv_true = dv_true @ C_vb
     t = (np.arange(n) + 1) * dt_imu
     idx = (np.arange(n) + 1) * m
 
@@ -229,6 +235,12 @@ def attitude_error(C_est: np.ndarray, C_true: np.ndarray) -> np.ndarray:
     M = C_est @ C_true.T
     A = 0.5 * (M - M.T)
     return np.array((-A[2, 1], -A[0, 2], -A[1, 0]))
+
+
+def _mount(cfg: SimConfig) -> np.ndarray:
+    from navd.estimation.ins.aiding import mount_dcm
+
+    return mount_dcm(*cfg.mount_pitch_yaw_rad)
 
 
 def sim_params(cfg: SimConfig, **overrides: object) -> InsParams:
@@ -295,7 +307,8 @@ def run_filter(
     e = rng.normal(0.0, 1.0, sig.shape) * sig
     e[IBG:] = 0.0  # sensor-error states start at 0; the truth draws its own
     rm, rn = earth.radii(float(data.lat[k0]))
-    C_true = np.array(euler_to_dcm(*data.rpy[k0]))
+    C_vb = _mount(cfg)
+    C_true = np.array(euler_to_dcm(*data.rpy[k0])) @ C_vb
     # estimate = truth + error (attitude: C_est = exp(-phi x) C_true)
     q_true = _dcm_to_quat(C_true)
     q_est = qnormalize(qmul(rotvec_to_quat(-e[IA], -e[IA + 1], -e[IA + 2]), q_true))
@@ -313,6 +326,7 @@ def run_filter(
     err = np.zeros((n, 9))
     sigma = np.zeros((n, 9))
     in_out = np.zeros(n, dtype=bool)
+    scored = np.zeros(n, dtype=bool)
     gi = 0
     wi = 0
     zero = np.zeros(3)
@@ -335,17 +349,19 @@ def run_filter(
         while use_wheel and wi < len(data.wheel_t) and data.wheel_t[wi] <= t + 1e-9:
             flt.update_speed(SpeedMeasurement(t, float(data.wheel_mps[wi]), cfg.wheel_sigma_mps, gate_sigma=1e6))
             wi += 1
+        if flt.kf._acc_dt > 0.0:
+            continue  # score only where the covariance is current (it propagates every cov_interval_s)
         xs = flt.kf.x
         rm, rn = earth.radii(xs.lat)
         err[k, 0] = (xs.lat - data.lat[k]) * (rm + xs.h)
         err[k, 1] = (xs.lon - data.lon[k]) * (rn + xs.h) * math.cos(xs.lat)
         err[k, 2] = -(xs.h - data.h[k])
         err[k, 3:6] = np.asarray(xs.v) - data.v_ned[k]
-        err[k, 6:9] = attitude_error(np.array(quat_to_dcm(xs.q)), np.array(euler_to_dcm(*data.rpy[k])))
-        flt.kf.flush_covariance()
+        err[k, 6:9] = attitude_error(np.array(quat_to_dcm(xs.q)), np.array(euler_to_dcm(*data.rpy[k])) @ C_vb)
         sigma[k] = np.sqrt(np.diag(flt.kf.P)[:9])
         in_out[k] = any(a <= t < b for a, b in cfg.outages)
-    return SimRun(data.t[k0 + 1:], err[k0 + 1:], sigma[k0 + 1:], in_out[k0 + 1:])
+        scored[k] = True
+    return SimRun(data.t[scored], err[scored], sigma[scored], in_out[scored])
 
 
 def _dcm_to_quat(C: np.ndarray) -> tuple[float, float, float, float]:

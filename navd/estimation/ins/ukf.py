@@ -93,7 +93,11 @@ class InsUkfCore(InsEkf):
             e = math.exp(-dt / tau)
             P[i:i + 3, :] *= e
             P[:, i:i + 3] *= e
-        P[np.diag_indices(n)] += self._qc * dt
+        if self.hold_heading:
+            # heading held at standstill: its error does not evolve (as in the EKF)
+            P[IA + 2, :] = self.P[IA + 2, :]
+            P[:, IA + 2] = self.P[:, IA + 2]
+        P = self.add_process_noise(P, dt)
         self.P = 0.5 * (P + P.T)
 
     def _propagate_points(self, x0: Nominal, X: np.ndarray, dth: np.ndarray, dv: np.ndarray, dt: float) -> np.ndarray:

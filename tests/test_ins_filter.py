@@ -1,0 +1,176 @@
+"""The ins / ins-ukf filters: registry, engine protocol, alignment, gating, resets, mounting, odometer."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from navd.config import Config
+from navd.estimation.base import FilterSetup, GnssMeasurement, ImuStep, InitialState, create_filter
+from navd.estimation.geo import LocalFrame
+from navd.estimation.ins import InsFilter, InsUkfFilter
+from navd.estimation.ins.sim import SimConfig, run_filter, sim_params, simulate
+from navd.estimation.noise import ImuNoise
+
+DEG = math.pi / 180
+ORIGIN = LocalFrame(40.0, -105.0, 1600.0)
+
+
+def _setup() -> FilterSetup:
+    cfg = Config()
+    return FilterSetup(50.0, 1, ImuNoise.from_config(cfg.noise), ORIGIN, cfg, np.zeros(3))
+
+
+def _init(heading: float, heading_std: float, vel: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> InitialState:
+    return InitialState(
+        t=0.0, roll_rad=0.0, pitch_rad=0.0, heading_rad=heading, heading_std_rad=heading_std, pos_enu_m=np.zeros(3),
+        pos_std_m=1.0, vel_enu_mps=np.array(vel), vel_std_mps=0.1, gyro_bias_radps=np.zeros(3),
+        accel_bias_mps2=np.zeros(3), static_f_mps2=np.array((0.0, 0.0, -9.8)),
+    )
+
+
+def _meas(t: float, enu: tuple[float, float, float], vel: tuple[float, float, float] | None, std: float = 1.0) -> GnssMeasurement:
+    lat, lon, alt = ORIGIN.to_lla(np.array(enu))
+    return GnssMeasurement(
+        t=t, lat_deg=lat, lon_deg=lon, alt_m=alt, pos_enu_m=np.array(enu), pos_std_enu_m=np.array((std, std, 1.5 * std)),
+        vel_enu_mps=None if vel is None else np.array(vel), vel_std_mps=0.1,
+        speed_mps=None if vel is None else math.hypot(vel[0], vel[1]), course_rad=None, gate_sigma=5.0,
+    )
+
+
+def _level_step(t: float, dt: float = 0.02) -> ImuStep:
+    f = np.array((0.0, 0.0, -9.80))
+    w = np.zeros(3)
+    return ImuStep(t, dt, f, w, f * dt, w * dt, np.zeros(3), np.zeros(3))
+
+
+def test_registry_creates_both_filters() -> None:
+    a = create_filter("ins", _setup())
+    b = create_filter("ins-ukf", _setup())
+    assert isinstance(a, InsFilter) and a.name == "ins"
+    assert isinstance(b, InsUkfFilter) and b.name == "ins-ukf"
+    assert a.kf.P.shape == (24, 24)
+
+
+def test_initialize_and_solution_round_trip() -> None:
+    flt = create_filter("ins", _setup())
+    flt.initialize(_init(math.radians(30.0), math.radians(2.0), (5.0, 8.66, 0.0)))
+    sol = flt.solution()
+    assert sol.pos_enu_m == pytest.approx(np.zeros(3), abs=1e-6)
+    assert sol.vel_enu_mps == pytest.approx(np.array((5.0, 8.66, 0.0)), abs=1e-9)
+    assert math.degrees(sol.heading_rad) == pytest.approx(30.0, abs=1e-9)
+    assert sol.pos_std_m == pytest.approx(1.0, rel=1e-6)
+    assert "mount_pitch_deg" in sol.extra and "odo_scale" in sol.extra
+
+
+def test_aligns_itself_on_the_gnss_course_when_heading_unknown() -> None:
+    flt = create_filter("ins", _setup())
+    assert isinstance(flt, InsFilter)
+    flt.initialize(_init(0.0, math.pi))
+    assert not flt.heading_known
+    flt.predict(_level_step(0.02))
+    res = flt.update_gnss(_meas(0.02, (0.0, 0.0, 0.0), (1.0, 1.0, 0.0)))  # 1.4 m/s: too slow to trust the course
+    assert not flt.heading_known and not res[0].accepted
+    flt.update_gnss(_meas(0.02, (3.0, -4.0, 0.0), (6.0, -6.0, 0.0)))  # driving south-east at 8.5 m/s
+    assert flt.heading_known
+    sol = flt.solution()
+    assert math.degrees(sol.heading_rad) == pytest.approx(135.0, abs=0.1)
+    assert sol.pos_enu_m[:2] == pytest.approx(np.array((3.0, -4.0)), abs=0.01)
+    assert sol.vel_enu_mps[:2] == pytest.approx(np.array((6.0, -6.0)), abs=1e-6)
+    assert any(k == "ins.aligned" for k, _ in flt.pop_events())
+
+
+def test_gnss_glitch_is_gated_and_reset_moves_the_state() -> None:
+    flt = create_filter("ins", _setup())
+    flt.initialize(_init(0.0, math.radians(1.0)))
+    for k in range(50):
+        flt.predict(_level_step(0.02 * (k + 1)))
+    good = flt.update_gnss(_meas(1.0, (0.5, 0.3, 0.0), (0.0, 0.0, 0.0)))
+    assert good[0].kind == "gnss.pos" and good[0].accepted and good[0].test_ratio < 1.0
+    before = flt.solution().pos_enu_m.copy()
+    bad = flt.update_gnss(_meas(1.0, (100.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+    assert not bad[0].accepted and bad[0].test_ratio > 1.0
+    # (the velocity part of that fix still agrees and is fused: only mm of change)
+    assert flt.solution().pos_enu_m == pytest.approx(before, abs=0.01)
+    flt.reset_to_gnss(_meas(1.0, (100.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+    assert flt.solution().pos_enu_m[:2] == pytest.approx(np.array((100.0, 0.0)), abs=1e-6)
+    assert flt.solution().pos_std_m == pytest.approx(1.0, rel=1e-6)
+
+
+def test_reset_heading_rotates_the_yaw_only() -> None:
+    flt = create_filter("ins", _setup())
+    flt.initialize(InitialState(
+        t=0.0, roll_rad=0.03, pitch_rad=-0.02, heading_rad=0.2, heading_std_rad=0.05, pos_enu_m=np.zeros(3), pos_std_m=1.0,
+        vel_enu_mps=np.zeros(3), vel_std_mps=0.1, gyro_bias_radps=np.zeros(3), accel_bias_mps2=np.zeros(3),
+        static_f_mps2=np.zeros(3)))
+    flt.reset_heading(0.0, 2.0, math.radians(3.0))
+    sol = flt.solution()
+    assert sol.heading_rad == pytest.approx(2.0, abs=1e-9)
+    assert sol.roll_rad == pytest.approx(0.03, abs=1e-9) and sol.pitch_rad == pytest.approx(-0.02, abs=1e-9)
+    # the published (vehicle) heading std includes the mounting-yaw state's
+    assert sol.heading_std_rad == pytest.approx(math.hypot(math.radians(3.0), flt.p.mount_sigma_rad), rel=0.01)
+
+
+def test_copy_is_independent_and_deterministic() -> None:
+    cfg = SimConfig(duration_s=20.0, imu_rate_hz=25.0)
+    a = run_filter(simulate(cfg, 4), sim_params(cfg), 4)
+    b = run_filter(simulate(cfg, 4), sim_params(cfg), 4)
+    assert np.array_equal(a.err, b.err) and np.array_equal(a.sigma, b.sigma)
+    flt = create_filter("ins", _setup())
+    flt.initialize(_init(0.0, 0.01))
+    c = flt.copy()
+    for k in range(10):
+        c.predict(_level_step(0.02 * (k + 1)))
+    assert flt.t == 0.0 and c.t == pytest.approx(0.2)
+
+
+def test_mounting_misalignment_is_estimated() -> None:
+    """IMU pitched 2 deg and yawed -1.5 deg against the car: coarse estimate, then the NHC states refine it."""
+    cfg = SimConfig(duration_s=150.0, imu_rate_hz=25.0, mount_pitch_yaw_rad=(2.0 * DEG, -1.5 * DEG), lever_arm_m=(0, 0, 0))
+    data = simulate(cfg, 8)
+    p = sim_params(cfg, mount_sigma_rad=1.0 * DEG)
+    from navd.estimation.ins import filter as filter_mod
+
+    created: list[InsFilter] = []
+    real_init = filter_mod.InsFilter.__init__
+
+    def spy(self: InsFilter, *args: object, **kw: object) -> None:
+        real_init(self, *args, **kw)  # type: ignore[arg-type]
+        created.append(self)
+
+    filter_mod.InsFilter.__init__ = spy  # type: ignore[method-assign]
+    try:
+        r = run_filter(data, p, 8)
+    finally:
+        filter_mod.InsFilter.__init__ = real_init  # type: ignore[method-assign]
+    assert np.all(np.isfinite(r.err))
+    x = created[-1].kf.x
+    assert created[-1].mount_aligned
+    assert math.degrees(x.mount[0]) == pytest.approx(2.0, abs=0.3)
+    assert math.degrees(x.mount[1]) == pytest.approx(-1.5, abs=0.3)
+
+
+def test_odometer_scale_factor_is_estimated() -> None:
+    cfg = SimConfig(duration_s=120.0, imu_rate_hz=25.0, wheel_scale=0.015, outages=((60.0, 120.0),))
+    data = simulate(cfg, 9)
+    p = sim_params(cfg)
+    with_wheel = run_filter(data, p, 9, use_wheel=True)
+    without = run_filter(data, p, 9, use_wheel=False)
+    e_w = np.max(np.hypot(with_wheel.err[with_wheel.in_outage, 0], with_wheel.err[with_wheel.in_outage, 1]))
+    e_n = np.max(np.hypot(without.err[without.in_outage, 0], without.err[without.in_outage, 1]))
+    # a 60 s outage: wheel speed with its estimated scale factor bounds the along-track drift
+    assert e_w < 0.5 * e_n
+    assert e_w < 0.005 * 12.0 * 60.0 * 2.0  # well under 1 % of the ~700 m driven
+
+
+def test_ukf_matches_ekf_on_the_same_drive() -> None:
+    cfg = SimConfig(duration_s=40.0, imu_rate_hz=25.0, outages=((20.0, 40.0),))
+    data = simulate(cfg, 2)
+    p = sim_params(cfg, cov_interval_s=0.2)
+    e = run_filter(data, p, 2)
+    u = run_filter(data, p, 2, ukf=True)
+    assert u.sigma == pytest.approx(e.sigma, rel=0.05)
+    # same model, different propagation: the solutions differ by centimetres (errors are ~1 m)
+    assert np.max(np.abs(u.err - e.err)[:, :3]) < 0.1 * max(1.0, float(np.max(np.abs(e.err[:, :3]))))

@@ -1,0 +1,85 @@
+"""Standstill: zero position and zero heading drift (10 minutes simulated; the real drive's first stop)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from navd.estimation.base import FilterSetup, ImuStep
+from navd.estimation.geo import LocalFrame
+from navd.estimation.ins import earth
+from navd.estimation.ins.filter import InsFilter
+from navd.estimation.ins.mechanization import Nominal
+from navd.estimation.ins.params import InsParams
+from navd.estimation.ins.rotations import euler_to_dcm, euler_to_quat
+from navd.estimation.noise import ImuNoise
+
+DEG = math.pi / 180
+
+
+def _setup(p: InsParams) -> FilterSetup:
+    noise = ImuNoise(p.accel_vrw_mps_sqrts, p.gyro_arw_rad_sqrts, p.accel_bias_sigma_mps2, p.gyro_bias_sigma_radps,
+                     p.accel_bias_tau_s, p.gyro_bias_tau_s)
+    return FilterSetup(rate_hz=50.0, seed=0, noise=noise, origin=LocalFrame(40.0, -105.0, 1600.0))
+
+
+def test_ten_minute_standstill_has_no_position_or_heading_drift() -> None:
+    """Engine protocol at a stop: set_stationary, then ZVU + zero-rate every 0.2 s, no GNSS position."""
+    rng = np.random.default_rng(11)
+    p = InsParams()
+    flt = InsFilter(_setup(p), params=p)
+    lat, lon, h = math.radians(40.0), math.radians(-105.0), 1600.0
+    roll, pitch, yaw = 0.02, -0.05, 1.2  # parked on a slope
+    flt.initialize_nominal(0.0, Nominal(lat=lat, lon=lon, h=h, q=euler_to_quat(roll, pitch, yaw)),
+                           flt.kf.default_sigmas(1.0, 0.1, 0.5 * DEG, 1.0 * DEG, 0.05 * DEG))
+    C = np.array(euler_to_dcm(roll, pitch, yaw))
+    g = earth.gravity_mps2(lat, h)
+    f_b = C.T @ np.array((0.0, 0.0, -g))
+    w_b = C.T @ np.array(earth.omega_ie_n(lat))
+    bg = np.array((0.02, -0.07, 0.17)) * DEG  # ~ 600 deg/h, like the drive's MEMS
+    ba = np.array((0.03, -0.02, 0.05))
+    dt = 0.02
+    sol0 = flt.solution()
+    flt.set_stationary(0.0, True)
+    n = int(600.0 / dt)
+    # engine idling: the per-sample vibration the bundled drive shows at its first stop
+    f_noise = rng.normal(0.0, 1.0, (n, 3)) * np.array((0.07, 0.10, 0.14))
+    w_noise = rng.normal(0.0, 1.0, (n, 3)) * np.array((0.4, 2.4, 0.1)) * DEG
+    z = np.zeros(3)
+    for k in range(n):
+        t = (k + 1) * dt
+        f = f_b + ba + f_noise[k]
+        w = w_b + bg + w_noise[k]
+        flt.set_stationary(t, True)
+        flt.predict(ImuStep(t, dt, f, w, f * dt, w * dt, z, z))
+        if k % 10 == 9:
+            flt.update_zero_velocity(t, 0.02)
+            flt.update_zero_rate(t, 0.05 * DEG)
+    sol = flt.solution()
+    moved = float(np.linalg.norm(sol.pos_enu_m - sol0.pos_enu_m))
+    turned = abs(math.remainder(sol.heading_rad - sol0.heading_rad, 2 * math.pi))
+    assert moved < 0.01, moved  # m
+    assert math.degrees(turned) < 0.01, math.degrees(turned)
+    assert float(np.linalg.norm(sol.vel_enu_mps)) < 0.01
+    # the gyro bias was learnt at the stop (z axis: heading)
+    assert abs(flt.kf.x.bg[2] - bg[2]) < 0.01 * DEG
+    assert all(math.isfinite(v) for v in flt.kf.P.ravel())
+
+
+def test_without_holds_the_heading_would_drift() -> None:
+    """The same stop without ZVU/zero-rate updates: the unknown gyro bias turns the heading (guards the test above)."""
+    p = InsParams()
+    flt = InsFilter(_setup(p), params=p)
+    lat = math.radians(40.0)
+    flt.initialize_nominal(0.0, Nominal(lat=lat, lon=math.radians(-105.0), h=1600.0, q=euler_to_quat(0.0, 0.0, 1.2)),
+                           flt.kf.default_sigmas(1.0, 0.1, 0.5 * DEG, 1.0 * DEG))
+    g = earth.gravity_mps2(lat, 1600.0)
+    C = np.array(euler_to_dcm(0.0, 0.0, 1.2))
+    f_b = C.T @ np.array((0.0, 0.0, -g))
+    w_b = C.T @ np.array(earth.omega_ie_n(lat)) + np.array((0.0, 0.0, 0.17 * DEG))
+    z = np.zeros(3)
+    for k in range(3000):
+        t = (k + 1) * 0.02
+        flt.predict(ImuStep(t, 0.02, f_b, w_b, f_b * 0.02, w_b * 0.02, z, z))
+    assert math.degrees(abs(flt.solution().heading_rad - 1.2)) > 5.0
