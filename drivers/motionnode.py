@@ -13,9 +13,10 @@ same way live and in replay) turns bytes + their host arrival time into
    times, so timestamps carry no arrival jitter;
 4. plausibility: neither format has a checksum, so damaged payload bytes can
    only be caught by physics: a value outside the sensor's range, not finite,
-   or a spike against its neighbours (Hampel test: distance to the median of
-   the two samples before and after, against a running scale of that
-   distance).  One bad channel is repaired with that median (counted); a
+   or a spike against its neighbours (Hampel-style test: distance to the
+   median of the three samples before and the two after, against a running
+   scale of that distance and the neighbours' own spread; off by default on
+   ``socket://``, where TCP checksums the bytes).  One bad channel is repaired with that median (counted); a
    sample with more than three bad channels, or right before a framing error
    (bytes lost inside it), is dropped (counted).  This costs two samples of
    latency (20 ms at 100 Hz) on top of the decoder's one.

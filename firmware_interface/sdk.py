@@ -99,7 +99,7 @@ def encode_frame(payload: bytes) -> bytes:
 
 def encode_payload(msg: Message) -> bytes:
     if isinstance(msg, XmlMessage):
-        data = msg.text.encode("utf-8")
+        data = msg.text.encode("utf-8", errors="surrogateescape")
         if not data.startswith(XML_MAGIC):
             raise CodecError("XML message must start with <?xml")
         return data
@@ -129,7 +129,8 @@ def decode_payload(fmt: str, payload: bytes | memoryview) -> Message:
     """
     data = bytes(payload)
     if data.startswith(XML_MAGIC):
-        return XmlMessage(data.decode("utf-8", errors="replace"))
+        # surrogateescape: bytes that are not UTF-8 survive a decode/encode round trip unchanged
+        return XmlMessage(data.decode("utf-8", errors="surrogateescape"))
     if not data:
         raise CodecError("empty payload")
     if fmt == "configurable":

@@ -166,6 +166,9 @@ class AlignmentConfig:
     """Warm-up, static coarse alignment and heading initialisation (seed-brief sections 1 and 5)."""
 
     warmup_s: float = spec(doc="time after the first IMU sample reported as warming (MotionNode needs 10-20 min for a settled bias; 0 = none)", unit="s", minimum=0, default=0.0)
+    warmup_detect: bool = spec(doc="detect the end of the IMU warm-up from frame statistics of the static signal (seed-brief section 1); until then the mode is warming and navigation does not start", default=False)
+    warmup_frame_s: float = spec(doc="frame length of the warm-up statistics (thesis: 1000-sample frames)", unit="s", minimum=1, default=20.0)
+    warmup_drift_max_mps2: float = spec(doc="warm-up is over when consecutive static frame means of every accel axis differ by less than this", unit="m/s^2", minimum=0, default=0.002)
     static_window_s: float = spec(doc="length of the static window used for coarse roll/pitch and biases", unit="s", minimum=0.1, maximum=60, default=1.0)
     static_accel_std_max_mps2: float = spec(doc="a window is static when every accel axis std is below this", unit="m/s^2", minimum=0, default=0.1)
     static_gyro_std_max_degps: float = spec(doc="... and every gyro axis std is below this", unit="deg/s", minimum=0, default=1.0)

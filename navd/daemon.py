@@ -197,6 +197,40 @@ class RecorderThread(threading.Thread):
                 log.exception("closing the recording failed")
 
 
+class EventsThread(threading.Thread):
+    """Vehicle events (engine on/off, gear shift, door, ...) off the loop thread.
+
+    The detector analyses a window about once a second (1-7 ms of numpy/scipy
+    work): on the loop it would delay publishing; here it only costs CPU.
+    Its events go back to the loop with ``call_soon_threadsafe``.
+    """
+
+    def __init__(self, config: Config, sub: ThreadSubscription, loop: asyncio.AbstractEventLoop,
+                 output: Callable[[Any], None]) -> None:
+        super().__init__(name="navd-events", daemon=True)
+        from navd.analysis.events import EventDetector
+
+        self.detector = EventDetector(config)
+        self.sub, self.loop, self.output = sub, loop, output
+        self.failed: str | None = None
+
+    def run(self) -> None:
+        q = self.sub.queue
+        try:
+            while (env := q.get()) is not None:
+                for ev in self.detector.push(env.item):
+                    try:
+                        self.loop.call_soon_threadsafe(self.output, ev)
+                    except RuntimeError:  # the loop has closed: shutting down
+                        return
+        except Exception as e:  # a detector bug never stops navigation: reported in diagnostics
+            self.failed = repr(e)
+            log.exception("event detector failed: vehicle events stop")
+
+    def stats(self) -> dict[str, Any]:
+        return {**self.detector.counters, **({"failed": self.failed} if self.failed else {})}
+
+
 class Daemon:
     """Run the configured drivers, engine, recorder and publisher until stopped.
 
@@ -226,12 +260,7 @@ class Daemon:
         self.hub = Hub()
         self.engine: EngineLike = engine if engine is not None else make_engine(config)
         self.engine_sub = self.hub.subscribe(Subscription("engine", 20000, INPUT_TOPICS))
-        self.event_detector: Any = None
-        events_cfg = getattr(config, "events", None)
-        if events_cfg is not None and events_cfg.enabled:
-            from navd.analysis.events import EventDetector
-
-            self.event_detector = EventDetector(config)
+        self.events_thread: EventsThread | None = None
         self.recorder: RecorderThread | None = None
         self.manager: RecordingManager | None = None
         self.publisher: Any = None
@@ -303,11 +332,8 @@ class Daemon:
                              time.monotonic_ns())
             self._output(Event(t=host_time_s(), kind="engine.input_dropped",
                                detail=f"engine queue full: {len(dropped)} inputs dropped"))
-        batch = self.engine_sub.drain()
-        for env in batch:
+        for env in self.engine_sub.drain():
             self.engine.push(env.item)
-        if self.event_detector is not None:
-            self._detect_events(batch)
         t = host_time_s()
         self.hub.publish(ADVANCE_TOPIC, JsonMessage("navd.EngineAdvance", ADVANCE_SCHEMA, {"t": t}), t_to_ns(t))
         try:
@@ -320,20 +346,6 @@ class Daemon:
         for o in outs:
             self._output(o)
         self._check_lost(t)
-
-    def _detect_events(self, batch: list[Envelope]) -> None:
-        """Vehicle events (engine on/off, gear shift, door, ...) from the same inputs; never fatal."""
-        det = self.event_detector
-        assert det is not None
-        try:
-            for env in batch:
-                if isinstance(env.item, (ImuSample, GnssFix)):
-                    for ev in det.push(env.item):
-                        self._output(ev)
-        except Exception:
-            self.counts["event_detector_errors"] = self.counts.get("event_detector_errors", 0) + 1
-            log.exception("event detector failed: disabled")
-            self.event_detector = None
 
     def _check_lost(self, now: float) -> None:
         for topic, last in self._last_arrival.items():
@@ -365,6 +377,8 @@ class Daemon:
         eng["hub"] = self.hub.stats()
         eng["state_rate_hz"] = round(hz.get("/nav/state", 0.0), 2)
         eng["counts"] = dict(self.counts)
+        if self.events_thread is not None:
+            eng["event_detector"] = self.events_thread.stats()
         if self.publisher is not None:
             eng["publisher"] = {**self.publisher.stats(), "imu_latency": self.latency.summary()}
         rec: dict[str, Any] = self.manager.stats() if self.manager is not None else {"state": "disabled"}
@@ -473,6 +487,12 @@ class Daemon:
                 topics.add("/imu")
             self.pub_sub = self.hub.subscribe(Subscription("publisher", 2000, topics))
             self._tasks.append(loop.create_task(self._publish_task(), name="publisher"))
+        events_cfg = getattr(self.config, "events", None)
+        if events_cfg is not None and events_cfg.enabled:
+            esub = ThreadSubscription("events", 5000, ("/imu", "/gnss/fix"))
+            self.hub.subscribe(esub)
+            self.events_thread = EventsThread(self.config, esub, loop, self._output)
+            self.events_thread.start()
         for p in recovered:  # now recorded and published
             self._output(Event(t=host_time_s(), kind="recording.recovered",
                                detail=f"recovered {p.name} left by an unclean exit", data={"file": str(p)}))
@@ -510,6 +530,9 @@ class Daemon:
         self._tasks.clear()
         if self.publisher is not None:
             self.publisher.close()
+        if self.events_thread is not None:
+            self.events_thread.sub.close()
+            await asyncio.get_running_loop().run_in_executor(None, self.events_thread.join, 0.3)
         if self.recorder is not None:
             self.recorder.sub.close()
             await asyncio.get_running_loop().run_in_executor(None, self.recorder.join, 1.5)

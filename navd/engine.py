@@ -90,6 +90,9 @@ class Engine:
         n_static = max(2, int(round(al.static_window_s * self.rate_hz)))
         self.static = WindowStats(n_static)
         self.leveled = False
+        self.warm_done = not al.warmup_detect
+        self._wframe = [0.0, 0.0, 0.0, 0.0]  # sum f_x, f_y, f_z, n of the current static frame
+        self._wprev: list[float] | None = None
         self.roll = 0.0
         self.pitch = 0.0
         self.gyro_bias = np.zeros(3)
@@ -245,6 +248,8 @@ class Engine:
             self.static.push(ft + wt)
             self._try_level(step.t)
         stat = self.zvu.stationary(step.t) if self.zc.enabled else False
+        if not self.warm_done:
+            self._warmup(step.t, ft, stat or not self.zc.enabled)
         if stat != self.stationary and self.filter is not None:
             self._event(step.t, "zvu.start" if stat else "zvu.end", "standstill detected" if stat else "moving")
         self.stationary = stat
@@ -298,6 +303,30 @@ class Engine:
         while self.speed_hist and self.speed_hist[0][0] < step.t - 1.0 - 1e-9:
             self.speed_hist.popleft()
         self._update_mode(step.t)
+
+    def _warmup(self, t: float, f: tuple[float, ...], static: bool) -> None:
+        """Frame statistics of the static signal: warm-up ends when the mean specific force of
+        consecutive frames stops drifting (the MotionNode needs 10-20 minutes)."""
+        w = self._wframe
+        if not static:  # frames must be static: start over
+            self._wframe, self._wprev = [0.0, 0.0, 0.0, 0.0], None
+            return
+        w[0] += f[0]
+        w[1] += f[1]
+        w[2] += f[2]
+        w[3] += 1.0
+        if w[3] * self.dt < self.al.warmup_frame_s:
+            return
+        mean = [w[0] / w[3], w[1] / w[3], w[2] / w[3]]
+        self._wframe = [0.0, 0.0, 0.0, 0.0]
+        prev, self._wprev = self._wprev, mean
+        if prev is None:
+            return
+        drift = max(abs(a - b) for a, b in zip(mean, prev, strict=True))
+        if drift < self.al.warmup_drift_max_mps2:
+            self.warm_done = True
+            self._event(t, "warmup.done", f"accelerometer frame means settled (drift {drift * 1000:.2f} mm/s^2 "
+                        f"per {self.al.warmup_frame_s:.0f} s frame)", {"drift_mps2": drift})
 
     def _speed_change_1s(self, t: float) -> float | None:
         if self.stationary:
@@ -459,8 +488,8 @@ class Engine:
             self._event(t, "gnss.regained", "GNSS measurements accepted again")
 
     def _try_start(self, meas: GnssMeasurement) -> None:
-        """Start the navigation filter once levelled, GNSS admitted and heading known."""
-        if not self.leveled:
+        """Start the navigation filter once warmed up, levelled, GNSS admitted and heading known."""
+        if not self.leveled or not self.warm_done:
             return
         if self.heading is None:
             src = self.al.heading_source
@@ -626,7 +655,7 @@ class Engine:
 
     def _emit_aligning(self, step: ImuStep, t_out: float) -> None:
         warm = self.t_first_imu is not None and step.t - self.t_first_imu < self.al.warmup_s
-        self.mode = "warming" if (warm or not self.leveled) else "aligning"
+        self.mode = "warming" if (warm or not self.leveled or not self.warm_done) else "aligning"
         m = self.last_meas
         lat = lon = alt = None
         vel = [0.0, 0.0, 0.0]

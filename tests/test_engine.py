@@ -254,3 +254,17 @@ def test_every_filter_navigates_the_simulated_drive(name: str) -> None:
         e, n, _ = drive.frame.to_enu(s.lat_deg, s.lon_deg, s.alt_m)  # type: ignore[arg-type]
         errs.append(math.hypot(e - drive.truth_pos_en[i, 0], n - drive.truth_pos_en[i, 1]))
     assert np.sqrt(np.mean(np.square(errs))) < 3.0
+
+
+@pytest.mark.parametrize("ukf", [{"measurement_model": "thesis"}, {"rotating_frame": False, "lateral_velocity_std_mps": 0.0},
+                                 {"beta_accel_x": 0.999, "beta_accel_y": 0.999, "beta_gyro": 0.999}])
+def test_ukf_thesis_variants_navigate(ukf: dict[str, object]) -> None:
+    drive = _drive(15)
+    out = _run_live(Engine(from_dict({"ukf": ukf}), "ukf"), drive.samples())
+    st = [s for s in _states(out) if s.mode == "navigating"]
+    errs = []
+    for s in st:
+        i = int(round(s.t * 100))
+        e, n, _ = drive.frame.to_enu(s.lat_deg, s.lon_deg, s.alt_m)  # type: ignore[arg-type]
+        errs.append(math.hypot(e - drive.truth_pos_en[i, 0], n - drive.truth_pos_en[i, 1]))
+    assert len(st) > 1000 and np.sqrt(np.mean(np.square(errs))) < 4.0

@@ -92,3 +92,20 @@ def _imu_array(obj: object) -> np.ndarray:
     if not math.isfinite(float(a[0, 0])):
         raise AssertionError("NaN in ADIS data")
     return a
+
+
+def test_warm_up_detection_from_frame_statistics() -> None:
+    cfg = from_dict({"alignment": {"heading_source": "auto", "warmup_detect": True}})
+    drive = simulate_drive(6, ImuNoise.from_config(cfg.noise), profile=((300.0, 0.0, 0.0),), magnetometer=True,
+                           warmup_bias_mps2=0.05, warmup_tau_s=120.0)
+    states, events = _static_states(cfg, drive.samples(), "ekf")
+    done = [e for e in events if e.kind == "warmup.done"]
+    # frame-to-frame drift 0.05/120 exp(-t/120) * 20 s falls below 2 mm/s^2 after ~170 s
+    assert len(done) == 1 and 160.0 < done[0].t < 230.0
+    start = [e for e in events if e.kind == "alignment.done"]
+    assert start and start[0].t >= done[0].t
+    assert states and states[0].t_fused >= done[0].t  # type: ignore[operator]
+    # without detection the same log navigates after seconds
+    _, ev2 = _static_states(from_dict({"alignment": {"heading_source": "auto"}}), drive.samples(), "ekf")
+    assert not any(e.kind == "warmup.done" for e in ev2)
+    assert [e for e in ev2 if e.kind == "alignment.done"][0].t < 10.0

@@ -76,6 +76,8 @@ def simulate_drive(
     gnss_outages: tuple[tuple[float, float], ...] = (),
     magnetometer: bool = False,
     mag_noise_ut: float = 0.3,
+    warmup_bias_mps2: float = 0.0,
+    warmup_tau_s: float = 300.0,
 ) -> SimDrive:
     rng = np.random.default_rng(seed)
     dt = 1.0 / imu_rate_hz
@@ -128,6 +130,8 @@ def simulate_drive(
     sg0 = noise.gyro_density * math.sqrt(imu_rate_hz)
     mv = moving[:, None]
     f_meas = f + ba + rng.normal(0.0, 1.0, (n, 3)) * np.where(mv, sa, sa0)
+    if warmup_bias_mps2:  # warm-up: a bias that settles exponentially after power-on (seed-brief section 1)
+        f_meas[:, 0] += warmup_bias_mps2 * np.exp(-t / warmup_tau_s)
     w_meas = w + bg + rng.normal(0.0, 1.0, (n, 3)) * np.where(mv, sg, sg0)
     C_vb = mounting_matrix(list(mounting_rpy_deg))
     f_body = f_meas @ C_vb  # v = C b  =>  b = C^T v ; row form: b_row = v_row C

@@ -157,16 +157,16 @@ class InsEkf:
         if self.p.adaptive_vibration:
             pw = self._prev_wf
             if pw is not None and dt > 0.002:
-                a = math.exp(-dt / self.p.vibration_tau_s)
-                b = 1.0 - a
+                ka = math.exp(-dt / self.p.vibration_tau_s)
+                kb = 1.0 - ka
                 vw, vf = self._vib_w, self._vib_f
-                vw[0] = a * vw[0] + b * (w0 - pw[0]) ** 2
-                vw[1] = a * vw[1] + b * (w1 - pw[1]) ** 2
-                vw[2] = a * vw[2] + b * (w2 - pw[2]) ** 2
-                vf[0] = a * vf[0] + b * (f0 - pw[3]) ** 2
-                vf[1] = a * vf[1] + b * (f1 - pw[4]) ** 2
-                vf[2] = a * vf[2] + b * (f2 - pw[5]) ** 2
-                self._vib_dt = a * self._vib_dt + b * dt
+                vw[0] = ka * vw[0] + kb * (w0 - pw[0]) ** 2
+                vw[1] = ka * vw[1] + kb * (w1 - pw[1]) ** 2
+                vw[2] = ka * vw[2] + kb * (w2 - pw[2]) ** 2
+                vf[0] = ka * vf[0] + kb * (f0 - pw[3]) ** 2
+                vf[1] = ka * vf[1] + kb * (f1 - pw[4]) ** 2
+                vf[2] = ka * vf[2] + kb * (f2 - pw[5]) ** 2
+                self._vib_dt = ka * self._vib_dt + kb * dt
             if dt > 0.002:  # split intervals (GNSS epochs) are too short to tell noise
                 self._prev_wf = (w0, w1, w2, f0, f1, f2)
         a, b = self._acc_dth, self._acc_dv
