@@ -139,7 +139,7 @@ class CanConfig:
 
 @dataclass(frozen=True)
 class EngineConfig:
-    filter: str = spec(doc="estimation filter", choices=FILTER_NAMES, default="ekf")
+    filter: str = spec(doc="estimation filter", choices=FILTER_NAMES, default="ins")
     rate_hz: float = spec(doc="filter (prediction) rate", unit="Hz", minimum=1, maximum=1000, default=50.0)
     horizon_s: float = spec(doc="delayed fusion horizon: samples older than now - horizon are fused", unit="s", minimum=0, maximum=5, default=0.3)
     seed: int = spec(doc="random seed for stochastic filters (particle filter)", minimum=0, default=1)
