@@ -21,6 +21,7 @@ Goals (issue 4): p99 < 2 ms, CPU < 10 % of one core here.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import socket
@@ -46,6 +47,18 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def family(pid: int) -> list[int]:
+    """The daemon and its child processes (the event detector)."""
+    out = [pid]
+    with contextlib.suppress(OSError):
+        out += [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    return out
+
+
+def cpu_family_s(pid: int) -> float:
+    return sum(cpu_s(p) for p in family(pid))
+
+
 def rss_mb(pid: int) -> float:
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith("VmRSS:"):
@@ -63,6 +76,7 @@ def main() -> int:
     ap.add_argument("--minutes", type=float, default=10.0, help="run length (default 10; the reported figure)")
     ap.add_argument("--rate", type=float, default=100.0, help="IMU rate [Hz]")
     ap.add_argument("--no-record", action="store_true")
+    ap.add_argument("--no-events", action="store_true", help="without the live vehicle-event detector")
     a = ap.parse_args()
 
     import zenoh
@@ -89,6 +103,7 @@ def main() -> int:
         f'[gnss]\nurl = "{gnss_url}"\nantenna_lever_arm_m = {json.dumps(lever)}\n'
         f'[recording]\nenabled = {"false" if a.no_record else "true"}\ndir = "{tmp / "rec"}"\n'
         f'[publisher]\nlisten = ["{ep}"]\npublish_imu = true\n'
+        f'[events]\nenabled = {"false" if a.no_events else "true"}\n'
     )
     d = subprocess.Popen([sys.executable, "-m", "navd", "run", "--config", str(cfg)], stderr=subprocess.DEVNULL)
 
@@ -120,11 +135,14 @@ def main() -> int:
         with lock:
             lat_e2e.clear()
         c0, w0 = cpu_s(d.pid), time.monotonic()
+        f0 = cpu_family_s(d.pid)
         end = w0 + a.minutes * 60.0
         while time.monotonic() < end:
             time.sleep(min(5.0, max(0.0, end - time.monotonic())))
         c1, w1 = cpu_s(d.pid), time.monotonic()
+        f1 = cpu_family_s(d.pid)
         rss = rss_mb(d.pid)
+        rss_children = [rss_mb(p) for p in family(d.pid)[1:]]
         for r in session.get("navd/bench/diagnostics", timeout=2.0):
             if r.ok:
                 diag = json.loads(r.ok.payload.to_bytes())
@@ -141,9 +159,11 @@ def main() -> int:
     with lock:
         e2e = list(lat_e2e)
     print(f"navd daemon benchmark: {a.minutes:g} min at {a.rate:g} Hz IMU, recording {'off' if a.no_record else 'on'}, "
-          f"publishing every IMU sample")
-    print(f"  CPU                : {100.0 * (c1 - c0) / (w1 - w0):.1f} % of one core (goal < 10 %)")
-    print(f"  RSS after run      : {rss:.0f} MB")
+          f"publishing every IMU sample, event detector {'off' if a.no_events else 'on'}")
+    print(f"  CPU                : {100.0 * (c1 - c0) / (w1 - w0):.1f} % of one core (goal < 10 %); "
+          f"with the event-detector child process: {100.0 * (f1 - f0) / (w1 - w0):.1f} %")
+    print(f"  RSS after run      : {rss:.0f} MB" + (f" (+ child {', '.join(f'{r:.0f}' for r in rss_children)} MB)"
+                                                    if rss_children else ""))
     print(f"  IMU arrival -> put : p50 {internal.get('p50_us', float('nan')):.0f} us, "
           f"p99 {internal.get('p99_us', float('nan')):.0f} us, max {internal.get('max_us', float('nan')):.0f} us "
           f"(n={internal.get('n', 0)}; goal p99 < 2000 us)")

@@ -294,7 +294,6 @@ class InsConfig:
     mounting_std_deg: float = spec(doc="std of the residual mounting angles after the coarse estimate", unit="deg", minimum=0.01, default=1.0)
     mounting_coarse_s: float = spec(doc="straight GNSS-aided driving used for the coarse mounting estimate before NHC starts", unit="s", minimum=0.5, default=10.0)
     align_speed_mps: float = spec(doc="without a heading from the engine, the filter aligns itself to the GNSS course above this speed", unit="m/s", minimum=0.5, default=3.0)
-    heading_hold_std_deg: float = spec(doc="heading hold at standstill (zero heading drift while stopped)", unit="deg", minimum=0.001, default=0.05)
     magnetometer_std_deg: float = spec(doc="gated magnetometer heading update std (0 = off; needs a calibrated magnetometer)", unit="deg", minimum=0, default=0.0)
     magnetometer_rate_hz: float = spec(doc="rate of magnetometer heading updates", unit="Hz", minimum=0.01, default=1.0)
     cov_interval_s: float = spec(doc="covariance propagation period (the mechanisation runs at every IMU step)", unit="s", minimum=0.001, maximum=0.2, default=0.02)

@@ -197,40 +197,6 @@ class RecorderThread(threading.Thread):
                 log.exception("closing the recording failed")
 
 
-class EventsThread(threading.Thread):
-    """Vehicle events (engine on/off, gear shift, door, ...) off the loop thread.
-
-    The detector analyses a window about once a second (1-7 ms of numpy/scipy
-    work): on the loop it would delay publishing; here it only costs CPU.
-    Its events go back to the loop with ``call_soon_threadsafe``.
-    """
-
-    def __init__(self, config: Config, sub: ThreadSubscription, loop: asyncio.AbstractEventLoop,
-                 output: Callable[[Any], None]) -> None:
-        super().__init__(name="navd-events", daemon=True)
-        from navd.analysis.events import EventDetector
-
-        self.detector = EventDetector(config)
-        self.sub, self.loop, self.output = sub, loop, output
-        self.failed: str | None = None
-
-    def run(self) -> None:
-        q = self.sub.queue
-        try:
-            while (env := q.get()) is not None:
-                for ev in self.detector.push(env.item):
-                    try:
-                        self.loop.call_soon_threadsafe(self.output, ev)
-                    except RuntimeError:  # the loop has closed: shutting down
-                        return
-        except Exception as e:  # a detector bug never stops navigation: reported in diagnostics
-            self.failed = repr(e)
-            log.exception("event detector failed: vehicle events stop")
-
-    def stats(self) -> dict[str, Any]:
-        return {**self.detector.counters, **({"failed": self.failed} if self.failed else {})}
-
-
 class Daemon:
     """Run the configured drivers, engine, recorder and publisher until stopped.
 
@@ -260,7 +226,7 @@ class Daemon:
         self.hub = Hub()
         self.engine: EngineLike = engine if engine is not None else make_engine(config)
         self.engine_sub = self.hub.subscribe(Subscription("engine", 20000, INPUT_TOPICS))
-        self.events_thread: EventsThread | None = None
+        self.events_proc: Any = None
         self.recorder: RecorderThread | None = None
         self.manager: RecordingManager | None = None
         self.publisher: Any = None
@@ -377,8 +343,8 @@ class Daemon:
         eng["hub"] = self.hub.stats()
         eng["state_rate_hz"] = round(hz.get("/nav/state", 0.0), 2)
         eng["counts"] = dict(self.counts)
-        if self.events_thread is not None:
-            eng["event_detector"] = self.events_thread.stats()
+        if self.events_proc is not None:
+            eng["event_detector"] = self.events_proc.stats()
         if self.publisher is not None:
             eng["publisher"] = {**self.publisher.stats(), "imu_latency": self.latency.summary()}
         rec: dict[str, Any] = self.manager.stats() if self.manager is not None else {"state": "disabled"}
@@ -489,10 +455,11 @@ class Daemon:
             self._tasks.append(loop.create_task(self._publish_task(), name="publisher"))
         events_cfg = getattr(self.config, "events", None)
         if events_cfg is not None and events_cfg.enabled:
+            from navd.events_worker import EventsProcess
+
             esub = ThreadSubscription("events", 5000, ("/imu", "/gnss/fix"))
             self.hub.subscribe(esub)
-            self.events_thread = EventsThread(self.config, esub, loop, self._output)
-            self.events_thread.start()
+            self.events_proc = EventsProcess(self.config, esub, loop, self._output)
         for p in recovered:  # now recorded and published
             self._output(Event(t=host_time_s(), kind="recording.recovered",
                                detail=f"recovered {p.name} left by an unclean exit", data={"file": str(p)}))
@@ -530,9 +497,8 @@ class Daemon:
         self._tasks.clear()
         if self.publisher is not None:
             self.publisher.close()
-        if self.events_thread is not None:
-            self.events_thread.sub.close()
-            await asyncio.get_running_loop().run_in_executor(None, self.events_thread.join, 0.3)
+        if self.events_proc is not None:
+            await asyncio.get_running_loop().run_in_executor(None, self.events_proc.stop, 0.4)
         if self.recorder is not None:
             self.recorder.sub.close()
             await asyncio.get_running_loop().run_in_executor(None, self.recorder.join, 1.5)

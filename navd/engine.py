@@ -139,6 +139,8 @@ class Engine:
         self.nis: dict[str, float] = {}
         self._reject_event_t: dict[str, float] = {}
         self._out: list[NavState | Event] = []
+        self._bias_key: tuple[list[float], list[float]] | None = None
+        self._bias_body: tuple[tuple[float, ...], tuple[float, ...]] = ((), ())
         # set to a list to record every (t, UpdateResult) (tests, consistency studies)
         self.update_log: list[tuple[float, UpdateResult]] | None = None
 
@@ -156,14 +158,15 @@ class Engine:
                 self.counters["bad_sample"] += 1
                 return
             self.counters["imu"] += 1
-            C = self._C
-            f = (C[0][0] * a[0] + C[0][1] * a[1] + C[0][2] * a[2], C[1][0] * a[0] + C[1][1] * a[1] + C[1][2] * a[2],
-                 C[2][0] * a[0] + C[2][1] * a[1] + C[2][2] * a[2])
-            w = (C[0][0] * g[0] + C[0][1] * g[1] + C[0][2] * g[2], C[1][0] * g[0] + C[1][1] * g[1] + C[1][2] * g[2],
-                 C[2][0] * g[0] + C[2][1] * g[1] + C[2][2] * g[2])
+            (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = self._C
+            a0, a1, a2 = a
+            g0, g1, g2 = g
+            f = (c00 * a0 + c01 * a1 + c02 * a2, c10 * a0 + c11 * a1 + c12 * a2, c20 * a0 + c21 * a1 + c22 * a2)
+            w = (c00 * g0 + c01 * g1 + c02 * g2, c10 * g0 + c11 * g1 + c12 * g2, c20 * g0 + c21 * g1 + c22 * g2)
             mag = None
-            if sample.mag_ut is not None and all(math.isfinite(v) for v in sample.mag_ut):
-                m = sample.mag_ut
+            m = sample.mag_ut
+            if m is not None and all(math.isfinite(v) for v in m):
+                C = self._C
                 mag = tuple(C[i][0] * m[0] + C[i][1] * m[1] + C[i][2] * m[2] for i in range(3))
             if t <= self.t_fused:
                 self.counters["late_dropped"] += 1
@@ -222,25 +225,27 @@ class Engine:
         f, w, mag = item
         if self.t_first_imu is None:
             self.t_first_imu = t
-        cuts = [p[0] for p in self._pending if p[0] <= t]
-        steps = self.integ.add(t, f, w, mag, cuts)
-        self.counters["imu_gaps"] = self.integ.gaps
-        self.t_fused = self.integ.t
-        for step, on_grid in steps:
-            self._step(step)
+        pending = self._pending
+        cuts = [p[0] for p in pending if p[0] <= t] if pending else []
+        integ = self.integ
+        steps = integ.add_steps(t, f, w, mag, cuts)
+        self.counters["imu_gaps"] = integ.gaps
+        self.t_fused = integ.t
+        if not steps:
+            if pending and pending[0][0] <= t:
+                self._apply_measurements(t)  # (only for the very first sample)
+            return
+        for step, on_grid, ft, wt in steps:
+            self._step(step, ft, wt)
             if self._pending:
                 self._apply_measurements(step.t)
             if on_grid:
                 self._emit_state(step)
-        if not steps and self._pending and self._pending[0][0] <= t:
-            self._apply_measurements(t)  # (only for the very first sample)
 
-    def _step(self, step: ImuStep) -> None:
+    def _step(self, step: ImuStep, ft: tuple[float, float, float], wt: tuple[float, float, float]) -> None:
+        """One filter step; ``ft``/``wt`` are the step's mean f and w as python floats."""
         self.counters["steps"] += 1
         self.last_step = step
-        f, w = step.f_mps2, step.w_radps
-        ft = tuple(f.tolist())
-        wt = tuple(w.tolist())
         self.zvu.push_imu(ft, wt)
         self.yaw_rate = wt[2] - self._gbz
         # static coarse alignment (and re-levelling at every new standstill before navigation)
@@ -293,12 +298,12 @@ class Engine:
             self._note(flt.update_zero_rate(step.t, math.radians(self.zc.rate_std_degps)), step.t)
         self._filter_events(step.t)
         sol = flt.solution()
-        pe, ve = sol.pos_enu_m, sol.vel_enu_mps
-        if not math.isfinite(float(pe[0]) + float(pe[1]) + float(ve[0]) + float(ve[1]) + sol.heading_rad):
+        pe, ve = sol.pos_enu_m.tolist(), sol.vel_enu_mps.tolist()
+        if not math.isfinite(pe[0] + pe[1] + ve[0] + ve[1] + sol.heading_rad):
             self._hard_reset(step.t, "non-finite solution")
             return
         self.last_sol = sol
-        self.speed = math.hypot(float(ve[0]), float(ve[1]))
+        self.speed = math.hypot(ve[0], ve[1])
         self.speed_hist.append((step.t, self.speed))
         while self.speed_hist and self.speed_hist[0][0] < step.t - 1.0 - 1e-9:
             self.speed_hist.popleft()
@@ -638,10 +643,15 @@ class Engine:
             lat, lon, alt = self.origin.to_lla((e, n, u))
         spd = math.hypot(ve, vn)
         distance = sol.distance_m if sol.distance_m is not None else 0.0
-        C = self._C  # vehicle -> body is C^T
         a3, g3 = sol.accel_bias_mps2.tolist(), sol.gyro_bias_radps.tolist()
-        ba = [C[0][i] * a3[0] + C[1][i] * a3[1] + C[2][i] * a3[2] for i in range(3)]
-        bg = [C[0][i] * g3[0] + C[1][i] * g3[1] + C[2][i] * g3[2] for i in range(3)]
+        key = (a3, g3)
+        if key != self._bias_key:  # biases change only at updates: rotate once per change
+            C = self._C  # vehicle -> body is C^T
+            self._bias_key = key
+            self._bias_body = (
+                tuple(C[0][i] * a3[0] + C[1][i] * a3[1] + C[2][i] * a3[2] for i in range(3)),
+                tuple(C[0][i] * g3[0] + C[1][i] * g3[1] + C[2][i] * g3[2] for i in range(3)))
+        ba, bg = self._bias_body
         extra = sol.extra
         self._out.append(NavState(
             t=t_out, mode=self.mode, filter=self.filter_name, lat_deg=lat, lon_deg=lon, alt_m=alt,
@@ -649,7 +659,7 @@ class Engine:
             roll_deg=sol.roll_rad * _DEG, pitch_deg=sol.pitch_rad * _DEG, distance_m=max(distance, 0.0),
             std=NavStd(position_m=sol.pos_std_m, velocity_mps=sol.vel_std_mps,
                        heading_deg=sol.heading_std_rad * _DEG),
-            biases=NavBiases(accel_mps2=ba, gyro_radps=bg),
+            biases=NavBiases(accel_mps2=list(ba), gyro_radps=list(bg)),
             t_fused=t_f, extra=extra or None,
         ))
 

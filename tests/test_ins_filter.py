@@ -174,3 +174,25 @@ def test_ukf_matches_ekf_on_the_same_drive() -> None:
     assert u.sigma == pytest.approx(e.sigma, rel=0.05)
     # same model, different propagation: the solutions differ by centimetres (errors are ~1 m)
     assert np.max(np.abs(u.err - e.err)[:, :3]) < 0.1 * max(1.0, float(np.max(np.abs(e.err[:, :3]))))
+
+
+def test_magnetometer_heading_is_tilt_compensated_and_gated() -> None:
+    from navd.estimation.ins import aiding
+    from navd.estimation.ins.rotations import euler_to_dcm
+
+    flt = create_filter("ins", _setup())
+    assert isinstance(flt, InsFilter)
+    roll, pitch, yaw = 0.1, -0.15, 1.0
+    flt.initialize(InitialState(
+        t=0.0, roll_rad=roll, pitch_rad=pitch, heading_rad=yaw, heading_std_rad=math.radians(10.0), pos_enu_m=np.zeros(3),
+        pos_std_m=1.0, vel_enu_mps=np.zeros(3), vel_std_mps=0.1, gyro_bias_radps=np.zeros(3),
+        accel_bias_mps2=np.zeros(3), static_f_mps2=np.zeros(3)))
+    m_n = np.array((20.0, 0.0, 45.0))  # field in NED (uT), pointing to magnetic north and down
+    true_yaw = 1.1
+    m_b = np.array(euler_to_dcm(roll, pitch, true_yaw)).T @ m_n
+    # the attitude the filter holds has yaw 1.0: the tilt-compensated heading still reads 1.1
+    assert aiding.mag_yaw(flt.kf, tuple(m_b), 0.0) == pytest.approx(true_yaw, abs=0.01)  # type: ignore[arg-type]
+    ok = flt.update_heading(0.0, true_yaw, math.radians(2.0), gate_sd=3.0)
+    assert ok.accepted and math.degrees(flt.solution().heading_rad) == pytest.approx(math.degrees(1.1), abs=0.6)
+    bad = flt.update_heading(0.0, true_yaw + 1.5, math.radians(2.0), gate_sd=3.0)
+    assert not bad.accepted

@@ -93,7 +93,7 @@ class WindowStats:
 
     def std_list(self) -> list[float]:
         k = len(self.buf)
-        return [math.sqrt(max(self.s2[i] / k - (self.s[i] / k) ** 2, 0.0)) for i in range(len(self.s))]
+        return [math.sqrt(max(a / k - (b / k) ** 2, 0.0)) for a, b in zip(self.s2, self.s)]
 
     def std(self) -> np.ndarray:
         return np.array(self.std_list())
@@ -167,12 +167,15 @@ class AttitudeKF:
 
     def predict(self, w: np.ndarray, dt: float, stationary: bool) -> None:
         qd = self.gyro_density**2 * dt
+        P = self.P.copy()
         if stationary:
-            self.P = self.P + np.eye(3) * (qd / self.q_reduction)  # Phi = I
+            P.flat[::4] += qd / self.q_reduction  # Phi = I
+            self.P = P
             return
         self.q = _quat_mul(self.q, _rotvec_quat((np.asarray(w) - self.bias) * dt))
         self.q /= np.linalg.norm(self.q)
-        self.P = self.P + np.eye(3) * qd
+        P.flat[::4] += qd
+        self.P = P
 
     def update(self, f: np.ndarray, speed_mps: float, yaw_rate: float, speed_change_1s: float | None,
                stationary: bool) -> bool:
@@ -216,9 +219,10 @@ class AttitudeKF:
         self.updates += 1
 
     def roll_pitch(self) -> tuple[float, float]:
-        C = _quat_to_dcm(self.q)
-        pitch = -math.asin(max(-1.0, min(1.0, float(C[2, 0]))))
-        roll = math.atan2(float(C[2, 1]), float(C[2, 2]))
+        w, x, y, z = self.q.tolist()  # the third row of _quat_to_dcm(q), in python floats
+        c20, c21, c22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+        pitch = -math.asin(max(-1.0, min(1.0, c20)))
+        roll = math.atan2(c21, c22)
         return roll, pitch
 
     def roll_pitch_std(self) -> tuple[float, float]:

@@ -32,6 +32,9 @@ class StepIntegrator:
         self.prev_dv: Vec = (0.0, 0.0, 0.0)
         self.prev_dth: Vec = (0.0, 0.0, 0.0)
         self.mag: tuple[float, ...] | None = None
+        self._mag_arr: np.ndarray | None = None
+        self._prev_dv_arr = np.zeros(3)
+        self._prev_dth_arr = np.zeros(3)
         self.gaps = 0
         self.dropped = 0
 
@@ -46,30 +49,54 @@ class StepIntegrator:
 
     def add(self, t: float, f: Vec, w: Vec, mag: tuple[float, ...] | None, cuts: list[float]) -> list[tuple[ImuStep, bool]]:
         """Add one sample; returns completed steps with a flag ``on_grid``."""
+        return [(s, g) for s, g, _, _ in self.add_steps(t, f, w, mag, cuts)]
+
+    def add_steps(self, t: float, f: Vec, w: Vec, mag: tuple[float, ...] | None,
+                  cuts: list[float]) -> list[tuple[ImuStep, bool, Vec, Vec]]:
+        """As :meth:`add`, each step also with its mean f and w as python floats (the engine's
+        per-step work runs on floats; converting the arrays back would cost as much again)."""
         if mag is not None:
             self.mag = mag
-        if self.last is None:
+            self._mag_arr = None
+        last = self.last
+        if last is None:
             self.t0 = t
             self.last = (t, f, w)
             self.step_start = t
             return []
-        ta, fa, wa = self.last
+        ta, fa, wa = last
         if t <= ta:
             self.dropped += 1
             return []
-        out: list[tuple[ImuStep, bool]] = []
         span = t - ta
         if span > self.max_gap_s:
             self.gaps += 1
+        t0 = self.t0
+        assert t0 is not None
+        nxt = t0 + self.k * self.dt
+        if not cuts and nxt > t + 1e-12:  # the common case: no boundary inside (ta, t]
+            h = 0.5 * span
+            dv, dth = self.dv, self.dth
+            dv[0] += h * (fa[0] + f[0])
+            dv[1] += h * (fa[1] + f[1])
+            dv[2] += h * (fa[2] + f[2])
+            dth[0] += h * (wa[0] + w[0])
+            dth[1] += h * (wa[1] + w[1])
+            dth[2] += h * (wa[2] + w[2])
+            self.last = (t, f, w)
+            return []
+        out: list[tuple[ImuStep, bool, Vec, Vec]] = []
         # boundaries inside (ta, t]
         bounds: list[tuple[float, bool]] = []
-        while self.next_grid() <= t + 1e-12:
-            bounds.append((self.next_grid(), True))
+        while nxt <= t + 1e-12:
+            bounds.append((nxt, True))
             self.k += 1
-        for c in cuts:
-            if ta < c <= t:
-                bounds.append((c, False))
-        bounds.sort()
+            nxt = t0 + self.k * self.dt
+        if cuts:
+            for c in cuts:
+                if ta < c <= t:
+                    bounds.append((c, False))
+            bounds.sort()
         u = ta
         fu, wu = fa, wa
         for b, grid in bounds:
@@ -79,7 +106,7 @@ class StepIntegrator:
             fb = (fa[0] + r * (f[0] - fa[0]), fa[1] + r * (f[1] - fa[1]), fa[2] + r * (f[2] - fa[2]))
             wb = (wa[0] + r * (w[0] - wa[0]), wa[1] + r * (w[1] - wa[1]), wa[2] + r * (w[2] - wa[2]))
             self._acc(u, b, fu, fb, wu, wb)
-            out.append((self._emit(b), grid))
+            out.append(self._emit(b, grid))
             u, fu, wu = b, fb, wb
         self._acc(u, t, fu, f, wu, w)
         self.last = (t, f, w)
@@ -95,21 +122,26 @@ class StepIntegrator:
         dth[1] += h * (wu[1] + wv[1])
         dth[2] += h * (wu[2] + wv[2])
 
-    def _emit(self, t_end: float) -> ImuStep:
+    def _emit(self, t_end: float, grid: bool) -> tuple[ImuStep, bool, Vec, Vec]:
         dt = t_end - self.step_start
-        dv = np.array(self.dv)
-        dth = np.array(self.dth)
-        step = ImuStep(
-            t=t_end, dt=dt, f_mps2=dv / dt, w_radps=dth / dt, dv_mps=dv, dtheta_rad=dth,
-            dv_prev_mps=np.array(self.prev_dv), dtheta_prev_rad=np.array(self.prev_dth),
-            mag_ut=np.array(self.mag) if self.mag is not None else None,
-        )
-        self.prev_dv = (self.dv[0], self.dv[1], self.dv[2])
-        self.prev_dth = (self.dth[0], self.dth[1], self.dth[2])
+        d0, d1, d2 = self.dv
+        e0, e1, e2 = self.dth
+        fm = (d0 / dt, d1 / dt, d2 / dt)
+        wm = (e0 / dt, e1 / dt, e2 / dt)
+        dv = np.array((d0, d1, d2))
+        dth = np.array((e0, e1, e2))
+        if self.mag is not None and self._mag_arr is None:
+            self._mag_arr = np.array(self.mag)
+        # the previous step's increment arrays are reused (ImuStep is read-only by contract)
+        step = ImuStep(t_end, dt, np.array(fm), np.array(wm), dv, dth, self._prev_dv_arr, self._prev_dth_arr,
+                       self._mag_arr)
+        self.prev_dv = (d0, d1, d2)
+        self.prev_dth = (e0, e1, e2)
+        self._prev_dv_arr, self._prev_dth_arr = dv, dth
         self.dv = [0.0, 0.0, 0.0]
         self.dth = [0.0, 0.0, 0.0]
         self.step_start = t_end
-        return step
+        return step, grid, fm, wm
 
 
 class ImuHistory:
@@ -162,11 +194,26 @@ class ImuHistory:
         r = (t - ts[i - 1]) / (ts[i] - ts[i - 1])
         return c[i - 1] + r * (c[i] - c[i - 1])
 
+    def _at2(self, t: float) -> tuple[float, float]:
+        """(cumulative f_x, cumulative w_z) at t (one bisection for both)."""
+        ts = self.t
+        if t <= ts[0]:
+            return self.cf[0], self.cw[0]
+        if t >= ts[-1]:
+            return self.cf[-1], self.cw[-1]
+        i = bisect.bisect_right(ts, t)
+        t0 = ts[i - 1]
+        r = (t - t0) / (ts[i] - t0)
+        cf, cw = self.cf, self.cw
+        return cf[i - 1] + r * (cf[i] - cf[i - 1]), cw[i - 1] + r * (cw[i] - cw[i - 1])
+
     def integrals(self, ta: float, tb: float) -> tuple[float, float]:
         """(integral of f_x, integral of w_z) over [ta, tb]."""
         if not self.t or tb <= ta:
             return 0.0, 0.0
-        return self._at(self.cf, tb) - self._at(self.cf, ta), self._at(self.cw, tb) - self._at(self.cw, ta)
+        fb, wb = self._at2(tb)
+        fa, wa = self._at2(ta)
+        return fb - fa, wb - wa
 
     def trim(self, t_keep: float) -> None:
         """Drop samples older than t_keep (keeps one before it)."""

@@ -101,6 +101,8 @@ class HeadingShell:
         self.noise = noise
         self.x = [0.0, 0.0]
         self.P = [[math.pi**2, 0.0], [0.0, noise.gyro_bias_std**2 + 1e-6]]
+        self._q_dt = math.nan
+        self._q = (0.0, 0.0)
 
     def init(self, psi: float, psi_std: float, bias: float) -> None:
         self.x = [wrap_pi(psi), float(bias)]
@@ -114,10 +116,14 @@ class HeadingShell:
         P = self.P
         p00, p01, p11 = P[0][0], P[0][1], P[1][1]
         # F = [[1, -dt], [0, 1]]
-        n00 = p00 - 2.0 * dt * p01 + dt * dt * p11 + self.noise.gyro_var_mean(dt) * dt * dt
+        if dt != self._q_dt:  # noise terms cached per dt (the grid dt repeats)
+            self._q_dt = dt
+            self._q = (self.noise.gyro_var_mean(dt), self.noise.gyro_bias_q(dt))
+        qg, qb = self._q
+        n00 = p00 - 2.0 * dt * p01 + dt * dt * p11 + qg * dt * dt
         n01 = p01 - dt * p11
         P[0][0], P[0][1], P[1][0] = n00, n01, n01
-        P[1][1] = p11 + self.noise.gyro_bias_q(dt)
+        P[1][1] = p11 + qb
 
     def update_course(self, course: float, std: float, gate: float) -> UpdateResult:
         res = _scalar_update(self.x, self.P, 0, wrap_pi(course - self.x[0]), std * std, "gnss.course", gate)
@@ -204,76 +210,142 @@ class PositionShell:
 # --------------------------------------------------------------------------------------------
 
 
+def _propagate3(P: list[list[float]], dt: float, a2: float, b2: float) -> list[list[float]]:
+    """F P F' for F = [[1, dt, a2], [0, 1, b2], [0, 0, 1]] and symmetric P, in python floats
+    (unrolled: ~5x cheaper than numpy at this size); the result is exactly symmetric."""
+    (p00, p01, p02), (_, p11, p12), (_, _, p22) = P
+    m00 = p00 + dt * p01 + a2 * p02  # M = F P, the entries F P F' needs
+    m01 = p01 + dt * p11 + a2 * p12
+    m02 = p02 + dt * p12 + a2 * p22
+    m11 = p11 + b2 * p12
+    m12 = p12 + b2 * p22
+    n00 = m00 + dt * m01 + a2 * m02
+    n01 = m01 + b2 * m02
+    n11 = m11 + b2 * m12
+    return [[n00, n01, m02], [n01, n11, m12], [m02, m12, p22]]
+
+
+def _propagate4(P: list[list[float]], dt: float, a2: float, a3: float, b2: float, b3: float) -> list[list[float]]:
+    """F P F' for F = [[1, dt, a2, a3], [0, 1, b2, b3], [0, 0, 1, 0], [0, 0, 0, 1]], symmetric P."""
+    (p00, p01, p02, p03), (_, p11, p12, p13), (_, _, p22, p23), (_, _, _, p33) = P
+    m00 = p00 + dt * p01 + a2 * p02 + a3 * p03
+    m01 = p01 + dt * p11 + a2 * p12 + a3 * p13
+    m02 = p02 + dt * p12 + a2 * p22 + a3 * p23
+    m03 = p03 + dt * p13 + a2 * p23 + a3 * p33
+    m11 = p11 + b2 * p12 + b3 * p13
+    m12 = p12 + b2 * p22 + b3 * p23
+    m13 = p13 + b2 * p23 + b3 * p33
+    n00 = m00 + dt * m01 + a2 * m02 + a3 * m03
+    n01 = m01 + b2 * m02 + b3 * m03
+    n11 = m11 + b2 * m12 + b3 * m13
+    return [[n00, n01, m02, m03], [n01, n11, m12, m13], [m02, m12, p22, p23], [m03, m13, p23, p33]]
+
+
 class LkfCore:
-    """Linear KF, x = [d (m), v (m/s), b (m/s^2)], input forward specific force f: a = f - b."""
+    """Linear KF, x = [d (m), v (m/s), b (m/s^2)], input forward specific force f: a = f - b.
+
+    State and covariance are kept as python floats (``_x``, ``_P``: the per-step prediction is
+    cheaper so); ``x`` and ``P`` are numpy views for tests and studies (get: a copy; set: converts)."""
 
     kind = "lkf"
 
     def __init__(self, noise: Any, params: Any) -> None:
         self.noise = noise
         self.params = params
-        self.x = np.zeros(3)
-        self.P = np.diag([1.0, 1.0, noise.accel_bias_var()])
+        self._x = [0.0, 0.0, 0.0]
+        self._P = np.diag([1.0, 1.0, noise.accel_bias_var()]).tolist()
         self.t = 0.0
         self.a = 0.0
+        self._q_dt = math.nan
+        self._q = (0.0, 0.0)
+
+    @property
+    def x(self) -> np.ndarray:
+        return np.array(self._x)
+
+    @x.setter
+    def x(self, v: np.ndarray) -> None:
+        self._x = [float(e) for e in np.asarray(v, float).ravel()]
+
+    @property
+    def P(self) -> np.ndarray:
+        return np.array(self._P)
+
+    @P.setter
+    def P(self, v: np.ndarray) -> None:
+        self._P = np.asarray(v, float).tolist()
 
     def init(self, v: float, v_std: float, b: float) -> None:
-        self.x = np.array([0.0, v, b])
-        self.P = np.diag([0.01, v_std**2, self.noise.accel_bias_var()])
+        self._x = [0.0, float(v), float(b)]
+        self._P = np.diag([0.01, v_std**2, self.noise.accel_bias_var()]).tolist()
 
     def reset_speed(self, v: float, v_std: float) -> None:
         """Speed set (after a reset to GNSS); distance and bias kept, their correlations dropped."""
-        self.x[1] = v
-        self.P[1, :] = 0.0
-        self.P[:, 1] = 0.0
-        self.P[1, 1] = v_std**2
+        self._x[1] = float(v)
+        P = self._P
+        for i in range(len(P)):
+            P[1][i] = P[i][1] = 0.0
+        P[1][1] = v_std**2
 
     @property
     def speed(self) -> float:
-        return float(self.x[1])
+        return self._x[1]
 
     @property
     def speed_var(self) -> float:
-        return float(self.P[1, 1])
+        return self._P[1][1]
 
     @property
     def distance(self) -> float:
-        return float(self.x[0])
+        return self._x[0]
 
     @property
     def bias(self) -> float:
-        return float(self.x[2])
+        return self._x[2]
+
+    def _noise_terms(self, dt: float) -> tuple[float, float]:
+        """(accel variance of the step mean, bias variance per step) for dt (cached: dt repeats)."""
+        if dt != self._q_dt:
+            self._q_dt = dt
+            self._q = (self.noise.accel_var_mean(dt), self.noise.accel_bias_q(dt))
+        return self._q
 
     def predict(self, t: float, dt: float, f: float) -> None:
         self.t = t
-        d, v, b = self.x
+        d, v, b = self._x
         a = f - b
         self.a = a
-        self.x = np.array([d + v * dt + 0.5 * a * dt * dt, v + a * dt, b])
-        F = np.array([[1.0, dt, -0.5 * dt * dt], [0.0, 1.0, -dt], [0.0, 0.0, 1.0]])
-        q = self.noise.accel_var_mean(dt)
-        G = np.array([0.5 * dt * dt, dt, 0.0])
-        Q = q * np.outer(G, G)
-        Q[2, 2] += self.noise.accel_bias_q(dt)
-        self.P = F @ self.P @ F.T + Q
+        self._x = [d + v * dt + 0.5 * a * dt * dt, v + a * dt, b]
+        h = 0.5 * dt * dt
+        P = _propagate3(self._P, dt, -h, -dt)
+        q, qb = self._noise_terms(dt)
+        # Q = q G G' with G = [dt^2 / 2, dt, 0]; plus the bias random walk
+        P[0][0] += q * h * h
+        q01 = q * h * dt
+        P[0][1] += q01
+        P[1][0] += q01
+        P[1][1] += q * dt * dt
+        P[2][2] += qb
+        self._P = P
 
     def gain_correction(self, t: float) -> float:
         return 0.0
 
     def _update(self, z: float, row: int, r: float, kind: str, gate: float) -> UpdateResult:
+        x, P = np.array(self._x), np.array(self._P)  # updates are rare (<= 5 Hz): numpy here
         H = np.zeros((1, 3))
         H[0, row] = 1.0
-        y = np.array([z - self.x[row]])
-        S = H @ self.P @ H.T + r
+        y = np.array([z - x[row]])
+        S = H @ P @ H.T + r
         res = gate_test(kind, y, S, gate)
         if not res.accepted:
             return res
-        K = (self.P @ H.T) / S[0, 0]
+        K = (P @ H.T) / S[0, 0]
         f = self.gain_correction(self.t)
         if f:
             K[row, 0] += f  # KPKA: K' = K + diag(f) on the measured state
-        self.x = self.x + (K @ y)
-        self.P = _joseph(self.P, K, H, np.array([[r]]))
+        self._x = (x + (K @ y)).tolist()
+        self._P = _joseph(P, K, H, np.array([[r]])).tolist()
         return res
 
     def update_speed(self, z: float, r: float, kind: str, gate: float) -> UpdateResult:
@@ -365,63 +437,96 @@ class IkfDistanceRule:
 
 
 class EkfCore:
-    """Closed-loop EKF.  Nominal [d, v, b, s]; error state [dd, dv, db, ds] reset after each update."""
+    """Closed-loop EKF.  Nominal [d, v, b, s]; error state [dd, dv, db, ds] reset after each update.
+
+    Nominal and covariance in python floats (``_nom``, ``_P``); ``nom`` / ``P`` are numpy views."""
 
     kind = "ekf"
 
     def __init__(self, noise: Any, params: Any) -> None:
         self.noise = noise
         self.params = params
-        self.nom = np.zeros(4)  # d, v, b, s
-        self.P = np.diag([1.0, 1.0, noise.accel_bias_var(), params.scale_factor_std**2 + 1e-12])
+        self._nom = [0.0, 0.0, 0.0, 0.0]  # d, v, b, s
+        self._P = np.diag([1.0, 1.0, noise.accel_bias_var(), params.scale_factor_std**2 + 1e-12]).tolist()
         self.a = 0.0
         self.t = 0.0
         self.q_scale = 1.0
+        self._q_dt = math.nan
+        self._q = (0.0, 0.0, 0.0)
+
+    @property
+    def nom(self) -> np.ndarray:
+        return np.array(self._nom)
+
+    @nom.setter
+    def nom(self, v: np.ndarray) -> None:
+        self._nom = [float(e) for e in np.asarray(v, float).ravel()]
+
+    @property
+    def P(self) -> np.ndarray:
+        return np.array(self._P)
+
+    @P.setter
+    def P(self, v: np.ndarray) -> None:
+        self._P = np.asarray(v, float).tolist()
 
     def init(self, v: float, v_std: float, b: float) -> None:
-        self.nom = np.array([0.0, v, b, 0.0])
-        self.P = np.diag([0.01, v_std**2, self.noise.accel_bias_var(), self.params.scale_factor_std**2 + 1e-12])
+        self._nom = [0.0, float(v), float(b), 0.0]
+        self._P = np.diag([0.01, v_std**2, self.noise.accel_bias_var(),
+                           self.params.scale_factor_std**2 + 1e-12]).tolist()
 
     def reset_speed(self, v: float, v_std: float) -> None:
-        self.nom[1] = v
-        self.P[1, :] = 0.0
-        self.P[:, 1] = 0.0
-        self.P[1, 1] = v_std**2
+        self._nom[1] = float(v)
+        P = self._P
+        for i in range(len(P)):
+            P[1][i] = P[i][1] = 0.0
+        P[1][1] = v_std**2
 
     @property
     def speed(self) -> float:
-        return float(self.nom[1])
+        return self._nom[1]
 
     @property
     def speed_var(self) -> float:
-        return float(self.P[1, 1])
+        return self._P[1][1]
 
     @property
     def distance(self) -> float:
-        return float(self.nom[0])
+        return self._nom[0]
 
     @property
     def bias(self) -> float:
-        return float(self.nom[2])
+        return self._nom[2]
+
+    def _noise_terms(self, dt: float) -> tuple[float, float, float]:
+        """(accel variance of the step mean, bias and scale-factor variance per step), cached per dt."""
+        if dt != self._q_dt:
+            self._q_dt = dt
+            sf = self.params.scale_factor_std
+            self._q = (self.noise.accel_var_mean(dt), self.noise.accel_bias_q(dt),
+                       sf * sf * (1.0 - math.exp(-2.0 * dt / self.params.scale_factor_tau_s)))
+        return self._q
 
     def predict(self, t: float, dt: float, f: float) -> None:
         self.t = t
-        d, v, b, s = self.nom
+        d, v, b, s = self._nom
         a = (f - b) / (1.0 + s)
         self.a = a
-        self.nom = np.array([d + v * dt + 0.5 * a * dt * dt, v + a * dt, b, s])
+        self._nom = [d + v * dt + 0.5 * a * dt * dt, v + a * dt, b, s]
         k = dt / (1.0 + s)
-        F = np.array(
-            [[1.0, dt, -0.5 * dt * k, -0.5 * dt * k * a], [0.0, 1.0, -k, -k * a], [0.0, 0.0, 1.0, 0.0],
-             [0.0, 0.0, 0.0, 1.0]]
-        )
-        q = self.noise.accel_var_mean(dt) * self.q_scale
-        G = np.array([0.5 * dt * dt, dt, 0.0, 0.0])
-        Q = q * np.outer(G, G)
-        Q[2, 2] += self.noise.accel_bias_q(dt)
-        sf = self.params.scale_factor_std
-        Q[3, 3] += sf * sf * (1.0 - math.exp(-2.0 * dt / self.params.scale_factor_tau_s))
-        self.P = F @ self.P @ F.T + Q
+        P = _propagate4(self._P, dt, -0.5 * dt * k, -0.5 * dt * k * a, -k, -k * a)
+        qa, qb, qs = self._noise_terms(dt)
+        q = qa * self.q_scale
+        # Q = q G G' with G = [dt^2 / 2, dt, 0, 0]; plus the bias and scale-factor random walks
+        h = 0.5 * dt * dt
+        P[0][0] += q * h * h
+        q01 = q * h * dt
+        P[0][1] += q01
+        P[1][0] += q01
+        P[1][1] += q * dt * dt
+        P[2][2] += qb
+        P[3][3] += qs
+        self._P = P
 
     def _r(self, kind: str, r: float) -> float:
         return r
@@ -430,25 +535,26 @@ class EkfCore:
         pass
 
     def update_speed(self, z: float, r_nom: float, kind: str, gate: float) -> UpdateResult:
+        nom, P = np.array(self._nom), np.array(self._P)  # updates are rare (<= 5 Hz): numpy here
         H = np.array([[0.0, 1.0, 0.0, 0.0]])
-        y = np.array([z - self.nom[1]])
-        hph = float(self.P[1, 1])
+        y = np.array([z - nom[1]])
+        hph = float(P[1, 1])
         r = self._r(kind, r_nom)
         res = gate_test(kind, y, np.array([[hph + r]]), gate)
         self._adapt(kind, float(y[0]), hph, r_nom)
         if not res.accepted:
             return res
-        K = (self.P @ H.T) / (hph + r)
+        K = (P @ H.T) / (hph + r)
         dx = (K @ y).ravel()
-        self.nom = self.nom + dx  # closed loop: feed back, error state is zero again
-        self.P = _joseph(self.P, K, H, np.array([[r]]))
+        self._nom = (nom + dx).tolist()  # closed loop: feed back, error state is zero again
+        self._P = _joseph(P, K, H, np.array([[r]])).tolist()
         return res
 
     def update_distance(self, z: float, r: float, gate: float) -> UpdateResult:
         return UpdateResult("gnss.distance", False, 0.0)
 
     def extra(self) -> dict[str, float]:
-        return {"accel_scale_factor": float(self.nom[3]), "accel_scale_factor_std": math.sqrt(self.P[3, 3])}
+        return {"accel_scale_factor": self._nom[3], "accel_scale_factor_std": math.sqrt(self._P[3][3])}
 
 
 class AekfCore(EkfCore):

@@ -97,12 +97,9 @@ class UnscentedCore:
         return np.linalg.cholesky(self.c * self.P)
 
     def sigma_points(self) -> np.ndarray:
-        L = self._chol(self.P)
-        S = np.empty((2 * self.n + 1, self.n))
-        S[0] = self.x
-        S[1 : self.n + 1] = self.x + L.T
-        S[self.n + 1 :] = self.x - L.T
-        return S
+        Lt = self._chol(self.P).T
+        x = self.x
+        return np.concatenate((x[None, :], x + Lt, x - Lt))
 
     def _mean(self, S: np.ndarray, angles: list[int]) -> np.ndarray:
         m = self.Wm @ S
@@ -117,11 +114,22 @@ class UnscentedCore:
         return d
 
     def predict(self, fx: Callable[[np.ndarray], np.ndarray], Q: np.ndarray) -> None:
+        # _mean and _resid inlined (this runs at the filter rate; same operations)
         S = fx(self.sigma_points())
-        self.x = self._mean(S, self.angles)
-        d = self._resid(S, self.x, self.angles)
-        P = (d.T * self.Wc) @ d + Q
-        self.P = 0.5 * (P + P.T)
+        Wm = self.Wm
+        x = Wm @ S
+        d = S - x
+        for i in self.angles:
+            col = S[:, i]
+            xi = math.atan2(float(Wm @ np.sin(col)), float(Wm @ np.cos(col)))
+            x[i] = xi
+            d[:, i] = (col - xi + math.pi) % (2.0 * math.pi) - math.pi
+        self.x = x
+        P = (d.T * self.Wc) @ d
+        P += Q
+        P += P.T
+        P *= 0.5
+        self.P = P
         self._check()
 
     def update(self, hx: Callable[[np.ndarray], np.ndarray], z: np.ndarray, R: np.ndarray, kind: str,
@@ -150,7 +158,8 @@ class UnscentedCore:
         return res
 
     def _check(self) -> None:
-        if not math.isfinite(float(self.P.trace()) + float(self.x.sum())) or float(self.P.diagonal().min()) < 0.0:
+        dg = self.P.diagonal()
+        if not math.isfinite(float(dg.sum()) + float(self.x.sum())) or float(dg.min()) < 0.0:
             self.resets += 1
             self.x = np.where(np.isfinite(self.x), self.x, 0.0)
             self.P = self.P0.copy()
@@ -219,13 +228,13 @@ class UkfFilter(NavFilter):
         T = self.dt
         out = S @ self._lin(T, self.stationary)
         if not self.stationary:
-            f, g = self.f, self.w
-            c = np.array([0.0, 0.0, f[0], f[1], T * f[0], T * f[1], 0.0, g[2], T * g[2]])
-            out += c
+            f0, f1, _ = self.f.tolist()
+            g2 = float(self.w[2])
+            out += np.array((0.0, 0.0, f0, f1, T * f0, T * f1, 0.0, g2, T * g2))
             if self.rotating:  # w x v of the rotating vehicle frame (uses the predicted rate)
-                wz = out[:, WZ]
-                out[:, VX] += T * wz * S[:, VY]
-                out[:, VY] -= T * wz * S[:, VX]
+                tw = T * out[:, WZ]
+                out[:, VX] += tw * S[:, VY]
+                out[:, VY] -= tw * S[:, VX]
         return out
 
     def _Q(self, dt: float) -> np.ndarray:
@@ -315,10 +324,11 @@ class UkfFilter(NavFilter):
         vx0, vy0 = float(x0[VX]), float(x0[VY])
         self.core.predict(self._fx, self._Q(step.dt))
         x, P = self.core.x, self.core.P
-        vx, vy = 0.5 * (vx0 + float(x[VX])), 0.5 * (vy0 + float(x[VY]))
+        _, _, _, _, vx1, vy1, _, _, psi = x.tolist()
+        vx, vy = 0.5 * (vx0 + vx1), 0.5 * (vy0 + vy1)
         # position moves along the velocity direction psi + atan(v_y / v_x), not just along psi
         v = math.hypot(vx, vy)
-        course = float(x[PSI]) + (math.atan2(vy, vx) if v > 0.2 else 0.0)
+        course = psi + (math.atan2(vy, vx) if v > 0.2 else 0.0)
         self.pos.predict(v, float(P[VX, VX]), course, float(P[PSI, PSI]), step.dt, self.stationary)
         if not self.stationary:
             self.odo += abs(v) * step.dt
@@ -374,27 +384,32 @@ class UkfFilter(NavFilter):
         self.roll, self.pitch = roll_rad, pitch_rad
 
     def solution(self) -> NavSolution:
-        x, P = self.core.x, self.core.P
-        psi = float(x[PSI])
+        # python floats (numpy scalar arithmetic gives the same IEEE results, slower)
+        bax, bay, _, _, vx, vy, bg, _, psi = self.core.x.tolist()
+        dg = self.core.P.diagonal().tolist()
         s, c = math.sin(psi), math.cos(psi)
-        ve = float(x[VX] * s + x[VY] * c)
-        vn = float(x[VX] * c - x[VY] * s)
-        v2 = float(x[VX] ** 2 + x[VY] ** 2)
-        vvar = 0.5 * float(P[VX, VX] + P[VY, VY]) + 0.5 * v2 * float(P[PSI, PSI])
+        ve = vx * s + vy * c
+        vn = vx * c - vy * s
+        v2 = vx * vx + vy * vy
+        p_psi = dg[PSI]
+        vvar = 0.5 * (dg[VX] + dg[VY]) + 0.5 * v2 * p_psi
+        sf0, sf1, _ = self.static_f.tolist()
+        gb0, gb1 = self.gyro_bias_xy.tolist()
+        pos = self.pos
         return NavSolution(
             t=self.t,
-            pos_enu_m=np.array([self.pos.x[0], self.pos.x[1], self.pos.alt]),
-            vel_enu_mps=np.array([ve, vn, 0.0]),
+            pos_enu_m=np.array((pos.x[0], pos.x[1], pos.alt)),
+            vel_enu_mps=np.array((ve, vn, 0.0)),
             roll_rad=self.roll,
             pitch_rad=self.pitch,
             heading_rad=psi,
-            pos_std_m=self.pos.std,
+            pos_std_m=pos.std,
             vel_std_mps=math.sqrt(max(vvar, 0.0)),
-            heading_std_rad=math.sqrt(max(float(P[PSI, PSI]), 0.0)),
-            accel_bias_mps2=np.array([x[BAX] - self.static_f[0], x[BAY] - self.static_f[1], 0.0]),
-            gyro_bias_radps=np.array([self.gyro_bias_xy[0], self.gyro_bias_xy[1], x[BG]]),
+            heading_std_rad=math.sqrt(max(p_psi, 0.0)),
+            accel_bias_mps2=np.array((bax - sf0, bay - sf1, 0.0)),
+            gyro_bias_radps=np.array((gb0, gb1, bg)),
             distance_m=self.odo,
-            extra={"v_x_mps": float(x[VX]), "v_y_mps": float(x[VY]), "covariance_resets": float(self.core.resets)},
+            extra={"v_x_mps": vx, "v_y_mps": vy, "covariance_resets": float(self.core.resets)},
         )
 
 

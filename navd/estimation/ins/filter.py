@@ -94,6 +94,7 @@ class InsFilter(NavFilter):
         self._moving_veto = False
         self._zupt_n = 0
         self._t_stop_end = -math.inf
+        self._pull = [0.0, 0.0, 0.0]
         self.last_ratio: dict[str, float] = {}
         self.counters: dict[str, int] = {}
         self.distance_m = 0.0
@@ -141,6 +142,8 @@ class InsFilter(NavFilter):
         self.kf.predict((float(dth[0]), float(dth[1]), float(dth[2])), (float(dv[0]), float(dv[1]), float(dv[2])), dt)
         self.t = float(step.t)
         x = self.kf.x
+        if self.stationary and self._zupt_n >= 5:
+            self._check_pull_away(dt)
         if self.stationary:
             w = self.kf.last_omega_b
             rs, rq = self._rate_sum, self._rate_sq
@@ -334,6 +337,25 @@ class InsFilter(NavFilter):
         self._count("mag.heading", ok, ratio)
         return _result("mag.heading", ok, ratio, y)
 
+    def _check_pull_away(self, dt: float) -> None:
+        """Release the standstill holds when the IMU shows the car moving (horizontal acceleration
+        or yaw rate, 0.2 s running means) before the engine's standstill detector does."""
+        from navd.estimation.ins import earth
+
+        x = self.kf.x
+        C = self.kf.dcm()
+        a = C @ np.asarray(self.kf.last_f_b)
+        a[2] += earth.gravity_mps2(x.lat, x.h)
+        k = min(dt / 0.2, 1.0)
+        m = self._pull
+        m[0] += k * (a[0] - m[0])
+        m[1] += k * (a[1] - m[1])
+        m[2] += k * (self.kf.last_omega_b[2] - m[2])
+        if math.hypot(m[0], m[1]) > 0.35 or abs(m[2]) > 1.0 * DEG:
+            self._moving_veto = True
+            self._release_holds()
+            self._event("ins.moving", "standstill released: the IMU shows the car moving")
+
     def _release_holds(self) -> None:
         self.kf.flush_covariance()
         self._hold = None
@@ -351,6 +373,7 @@ class InsFilter(NavFilter):
         if self._moving_veto:
             return  # the engine still says stopped, the filter saw the car move: stay released
         if stationary and not self.stationary and self.initialized:
+            self._pull = [0.0, 0.0, 0.0]
             x = self.kf.x
             self._hold = (x.lat, x.lon, x.h)
             self._hold_yaw = aiding.yaw_of(self.kf.dcm())
@@ -462,6 +485,9 @@ class InsFilter(NavFilter):
             "gyro_bias_std_degph": math.degrees(math.sqrt(max(P[IBG + 2, IBG + 2], 0.0))) * 3600.0,
             "accel_bias_std_mps2": math.sqrt(max(P[IBA + 2, IBA + 2], 0.0)),
             "odo_scale_std": math.sqrt(max(P[ISO, ISO], 0.0)),
+            "nhc_test_ratio": float(self.last_ratio.get("nhc", 0.0)),
+            "zero_rate_test_ratio": float(self.last_ratio.get("zvu.rate", 0.0)),
+            "mounting_aligned": 1.0 if self.mount_aligned else 0.0,
         }
 
     def diagnostics(self) -> dict[str, Any]:

@@ -54,7 +54,6 @@ class InsParams:
     # --- standstill
     zupt_sigma_mps: float = 0.02
     zaru_sigma_radps: float = 0.002
-    heading_hold_sigma_rad: float = 0.05 * DEG
     zupt_rate_hz: float = 5.0
     still_window_s: float = 0.5
     still_accel_std_mps2: float = 0.2
@@ -133,7 +132,6 @@ def params_from_config(cfg: Any) -> InsParams:
             mount_sigma_rad=ins.mounting_std_deg * DEG,
             mount_coarse_s=ins.mounting_coarse_s,
             align_speed_mps=ins.align_speed_mps,
-            heading_hold_sigma_rad=ins.heading_hold_std_deg * DEG,
             use_magnetometer=ins.magnetometer_std_deg > 0.0,
             mag_sigma_rad=max(ins.magnetometer_std_deg, 1e-3) * DEG,
             mag_rate_hz=ins.magnetometer_rate_hz,
