@@ -77,7 +77,8 @@ class ImuConfig:
         doc="protocol legacy-serial: also decode gyro and magnetometer from the INFERRED packet layout "
         "(false: accelerometer only, the documented part)", default=False)
     mounting_rpy_deg: list[float] = spec(
-        doc="rotation IMU (body) frame -> vehicle frame (forward-right-down) as roll, pitch, yaw Euler angles (ZYX)",
+        doc="IMU mounting: roll, pitch, yaw (ZYX Euler) of the IMU (body) axes relative to the vehicle frame "
+        "(forward-right-down); body -> vehicle is C_vb = (Rz(yaw) Ry(pitch) Rx(roll))^T (Groves' Euler_to_CTM)",
         unit="deg",
         length=3,
         default_factory=lambda: [0.0, 0.0, 0.0],

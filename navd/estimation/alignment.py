@@ -69,6 +69,9 @@ class WindowStats:
             self.s = [0.0] * len(v)
             self.s2 = [0.0] * len(v)
         ref, s, s2 = self.ref, self.s, self.s2
+        if len(v) == 6 and len(ref) == 6:
+            self._push6(v, ref, s, s2)
+            return
         d = [a - b for a, b in zip(v, ref, strict=True)]
         self.buf.append(tuple(d))
         if len(self.buf) > self.n:
@@ -81,6 +84,41 @@ class WindowStats:
             for i, x in enumerate(d):
                 s[i] += x
                 s2[i] += x * x
+
+    def _push6(self, v: tuple[float, ...], ref: tuple[float, ...], s: list[float], s2: list[float]) -> None:
+        """push() unrolled for the 6-vectors the engine uses every step (f, w): the same operations."""
+        v0, v1, v2, v3, v4, v5 = v
+        r0, r1, r2, r3, r4, r5 = ref
+        x0, x1, x2, x3, x4, x5 = d = (v0 - r0, v1 - r1, v2 - r2, v3 - r3, v4 - r4, v5 - r5)
+        buf = self.buf
+        buf.append(d)
+        if len(buf) > self.n:
+            y0, y1, y2, y3, y4, y5 = buf.popleft()
+            s[0] += x0 - y0
+            s[1] += x1 - y1
+            s[2] += x2 - y2
+            s[3] += x3 - y3
+            s[4] += x4 - y4
+            s[5] += x5 - y5
+            s2[0] += x0 * x0 - y0 * y0
+            s2[1] += x1 * x1 - y1 * y1
+            s2[2] += x2 * x2 - y2 * y2
+            s2[3] += x3 * x3 - y3 * y3
+            s2[4] += x4 * x4 - y4 * y4
+            s2[5] += x5 * x5 - y5 * y5
+        else:
+            s[0] += x0
+            s[1] += x1
+            s[2] += x2
+            s[3] += x3
+            s[4] += x4
+            s[5] += x5
+            s2[0] += x0 * x0
+            s2[1] += x1 * x1
+            s2[2] += x2 * x2
+            s2[3] += x3 * x3
+            s2[4] += x4 * x4
+            s2[5] += x5 * x5
 
     @property
     def full(self) -> bool:

@@ -49,6 +49,8 @@ class ParticleCore:
         self.resamples = 0
         self.ess = float(n_particles)
         self.on_reset: Callable[[str], None] | None = None
+        self._q_ref: np.ndarray | None = None
+        self._q_sqrt = np.zeros((n_state, n_state))
 
     @staticmethod
     def _sqrt(P: np.ndarray) -> np.ndarray:
@@ -77,7 +79,10 @@ class ParticleCore:
         self.P = (d.T * w) @ d
 
     def predict(self, fx: Callable[[np.ndarray], np.ndarray], Q: np.ndarray) -> None:
-        L = self._sqrt(Q)
+        # the model's Q matrices are cached per dt and never modified in place: so is their root
+        if Q is not self._q_ref:
+            self._q_ref, self._q_sqrt = Q, self._sqrt(Q)
+        L = self._q_sqrt
         self.X = fx(self.X) + self.rng.standard_normal((self.N, self.n)) @ L.T
         for i in self.angles:
             self.X[:, i] = (self.X[:, i] + math.pi) % (2.0 * math.pi) - math.pi

@@ -97,9 +97,14 @@ class UnscentedCore:
         return np.linalg.cholesky(self.c * self.P)
 
     def sigma_points(self) -> np.ndarray:
-        Lt = self._chol(self.P).T
-        x = self.x
-        return np.concatenate((x[None, :], x + Lt, x - Lt))
+        # C order matters: BLAS takes other paths (other rounding) for transposed layouts
+        L = self._chol(self.P)
+        n, x = self.n, self.x
+        S = np.empty((2 * n + 1, n))
+        S[0] = x
+        S[1 : n + 1] = x + L.T
+        S[n + 1 :] = x - L.T
+        return S
 
     def _mean(self, S: np.ndarray, angles: list[int]) -> np.ndarray:
         m = self.Wm @ S
