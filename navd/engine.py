@@ -278,9 +278,9 @@ class Engine:
             self._att_n += 1
             if self._att_n >= self._att_every:
                 T = acc[6]
-                self.att.predict(np.array(acc[3:6]) / T, T, stat)
+                self.att.predict((acc[3] / T, acc[4] / T, acc[5] / T), T, stat)
                 ch = self._speed_change_1s(step.t)
-                self.att.update(np.array(acc[0:3]) / T, self.speed, self.yaw_rate, ch, stat)
+                self.att.update((acc[0] / T, acc[1] / T, acc[2] / T), self.speed, self.yaw_rate, ch, stat)
                 self.roll, self.pitch = self.att.roll_pitch()
                 self._att_acc = [0.0] * 7
                 self._att_n = 0

@@ -131,7 +131,7 @@ class WindowStats:
 
     def std_list(self) -> list[float]:
         k = len(self.buf)
-        return [math.sqrt(max(a / k - (b / k) ** 2, 0.0)) for a, b in zip(self.s2, self.s)]
+        return [math.sqrt(max(self.s2[i] / k - (self.s[i] / k) ** 2, 0.0)) for i in range(len(self.s))]
 
     def std(self) -> np.ndarray:
         return np.array(self.std_list())
@@ -141,36 +141,60 @@ class WindowStats:
         self.ref = None
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+Vec3 = tuple[float, float, float]
+Mat3 = tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
 
 
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def _mm3(A: Mat3, B: Mat3) -> Mat3:
+    """A B for 3x3 tuples (python floats)."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
+    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = B
+    return ((a00 * b00 + a01 * b10 + a02 * b20, a00 * b01 + a01 * b11 + a02 * b21, a00 * b02 + a01 * b12 + a02 * b22),
+            (a10 * b00 + a11 * b10 + a12 * b20, a10 * b01 + a11 * b11 + a12 * b21, a10 * b02 + a11 * b12 + a12 * b22),
+            (a20 * b00 + a21 * b10 + a22 * b20, a20 * b01 + a21 * b11 + a22 * b21, a20 * b02 + a21 * b12 + a22 * b22))
+
+
+def _mmt3(A: Mat3, B: Mat3) -> Mat3:
+    """A B' for 3x3 tuples."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
+    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = B
+    return ((a00 * b00 + a01 * b01 + a02 * b02, a00 * b10 + a01 * b11 + a02 * b12, a00 * b20 + a01 * b21 + a02 * b22),
+            (a10 * b00 + a11 * b01 + a12 * b02, a10 * b10 + a11 * b11 + a12 * b12, a10 * b20 + a11 * b21 + a12 * b22),
+            (a20 * b00 + a21 * b01 + a22 * b02, a20 * b10 + a21 * b11 + a22 * b12, a20 * b20 + a21 * b21 + a22 * b22))
+
+
+def _solve3(S: Mat3, B: Mat3) -> Mat3:
+    """S^-1 B for a symmetric positive definite 3x3 S (adjugate / determinant)."""
+    (s00, s01, s02), (_, s11, s12), (_, _, s22) = S
+    c00 = s11 * s22 - s12 * s12
+    c01 = s02 * s12 - s01 * s22
+    c02 = s01 * s12 - s02 * s11
+    c11 = s00 * s22 - s02 * s02
+    c12 = s01 * s02 - s00 * s12
+    c22 = s00 * s11 - s01 * s01
+    d = s00 * c00 + s01 * c01 + s02 * c02
+    inv = ((c00 / d, c01 / d, c02 / d), (c01 / d, c11 / d, c12 / d), (c02 / d, c12 / d, c22 / d))
+    return _mm3(inv, B)
+
+
+def _qmul_f(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
     w1, x1, y1, z1 = a
     w2, x2, y2, z2 = b
-    return np.array([
-        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-    ])
+    return (w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2)
 
 
-def _quat_to_dcm(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+def _qnorm_f(q: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
 
 
-def _rotvec_quat(r: np.ndarray) -> np.ndarray:
-    a = float(np.linalg.norm(r))
+def _rotvec_quat_f(r0: float, r1: float, r2: float) -> tuple[float, float, float, float]:
+    a = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
     if a < 1e-12:
-        return np.array([1.0, 0.5 * r[0], 0.5 * r[1], 0.5 * r[2]])
+        return (1.0, 0.5 * r0, 0.5 * r1, 0.5 * r2)
     s = math.sin(0.5 * a) / a
-    return np.array([math.cos(0.5 * a), r[0] * s, r[1] * s, r[2] * s])
+    return (math.cos(0.5 * a), r0 * s, r1 * s, r2 * s)
 
 
 class AttitudeKF:
@@ -203,61 +227,70 @@ class AttitudeKF:
         self.P = np.eye(3) * std_rad**2
         self.bias = np.array(gyro_bias, float)
 
-    def predict(self, w: np.ndarray, dt: float, stationary: bool) -> None:
+    def predict(self, w: np.ndarray | tuple[float, ...], dt: float, stationary: bool) -> None:
         qd = self.gyro_density**2 * dt
         P = self.P.copy()
         if stationary:
             P.flat[::4] += qd / self.q_reduction  # Phi = I
             self.P = P
             return
-        self.q = _quat_mul(self.q, _rotvec_quat((np.asarray(w) - self.bias) * dt))
-        self.q /= np.linalg.norm(self.q)
+        b0, b1, b2 = self.bias.tolist()
+        w0, w1, w2 = (float(v) for v in w)
+        dq = _rotvec_quat_f((w0 - b0) * dt, (w1 - b1) * dt, (w2 - b2) * dt)
+        self.q = np.array(_qnorm_f(_qmul_f(tuple(self.q.tolist()), dq)))
         P.flat[::4] += qd
         self.P = P
 
-    def update(self, f: np.ndarray, speed_mps: float, yaw_rate: float, speed_change_1s: float | None,
-               stationary: bool) -> bool:
+    def update(self, f: np.ndarray | tuple[float, ...], speed_mps: float, yaw_rate: float,
+               speed_change_1s: float | None, stationary: bool) -> bool:
         """Gravity update; returns False when the gain rule (or missing speed) suppressed it."""
         if not stationary and (speed_change_1s is None or abs(speed_change_1s) > self.gain_rule_mps):
             self.skipped += 1
             return False
-        fc = np.array(f, float)
+        f0, f1, f2 = (float(v) for v in f)
         if not stationary:
-            fc[1] -= speed_mps * yaw_rate  # centripetal
-        C = _quat_to_dcm(self.q)  # vehicle -> NED
-        g_v = C.T @ np.array([0.0, 0.0, -self.g])  # expected specific force
-        H = _skew(g_v)  # d(C^T g)/d(dtheta) for C <- C (I + [dtheta x])
-        y = fc - g_v
-        S = H @ self.P @ H.T + np.eye(3) * self.r**2
-        K = np.linalg.solve(S, H @ self.P).T
-        dth = K @ y
-        self.q = _quat_mul(self.q, _rotvec_quat(dth))
-        self.q /= np.linalg.norm(self.q)
-        A = np.eye(3) - K @ H
-        P = A @ self.P @ A.T + K @ K.T * self.r**2
-        self.P = 0.5 * (P + P.T)
-        self.updates += 1
+            f1 -= speed_mps * yaw_rate  # centripetal
+        r2 = self.r**2
+        self._gravity_update((f0, f1, f2), (r2, r2, r2))
         return True
 
-    def update_gravity(self, f_grav: np.ndarray, std_mps2: tuple[float, float, float]) -> None:
+    def update_gravity(self, f_grav: np.ndarray | tuple[float, ...], std_mps2: tuple[float, float, float]) -> None:
         """Update with a gravity-only specific force (vehicle acceleration already removed,
         e.g. with GNSS speed differences), per-axis std."""
-        C = _quat_to_dcm(self.q)
-        g_v = C.T @ np.array([0.0, 0.0, -self.g])
-        H = _skew(g_v)
-        R = np.diag(np.square(std_mps2))
-        S = H @ self.P @ H.T + R
-        K = np.linalg.solve(S, H @ self.P).T
-        y = np.asarray(f_grav, float) - g_v
-        self.q = _quat_mul(self.q, _rotvec_quat(K @ y))
-        self.q /= np.linalg.norm(self.q)
-        A = np.eye(3) - K @ H
-        P = A @ self.P @ A.T + K @ R @ K.T
-        self.P = 0.5 * (P + P.T)
+        f0, f1, f2 = (float(v) for v in f_grav)
+        self._gravity_update((f0, f1, f2), (std_mps2[0] ** 2, std_mps2[1] ** 2, std_mps2[2] ** 2))
+
+    def _gravity_update(self, f: Vec3, r2: Vec3) -> None:
+        """Accelerometer-as-gravity-sensor update with R = diag(r2), Joseph form; 3x3 in python
+        floats (this runs at 10 Hz; numpy's per-call overhead dominates at this size)."""
+        q = tuple(self.q.tolist())
+        w, x, y, z = q
+        g = self.g
+        # expected specific force C^T (0, 0, -g) (C: vehicle -> NED), the third row of C times -g
+        gx, gy, gz = -g * (2 * (x * z - w * y)), -g * (2 * (y * z + w * x)), -g * (1 - 2 * (x * x + y * y))
+        H = ((0.0, -gz, gy), (gz, 0.0, -gx), (-gy, gx, 0.0))  # d(C^T g)/d(dtheta) for C <- C (I + [dtheta x])
+        P = tuple(tuple(r) for r in self.P.tolist())
+        HP = _mm3(H, P)
+        S = _mmt3(HP, H)
+        S = ((S[0][0] + r2[0], S[0][1], S[0][2]), (S[1][0], S[1][1] + r2[1], S[1][2]),
+             (S[2][0], S[2][1], S[2][2] + r2[2]))
+        Kt = _solve3(S, HP)  # K' = S^-1 H P  (P, S symmetric)
+        K = ((Kt[0][0], Kt[1][0], Kt[2][0]), (Kt[0][1], Kt[1][1], Kt[2][1]), (Kt[0][2], Kt[1][2], Kt[2][2]))
+        y0, y1, y2 = f[0] - gx, f[1] - gy, f[2] - gz
+        dth = [K[i][0] * y0 + K[i][1] * y1 + K[i][2] * y2 for i in range(3)]
+        self.q = np.array(_qnorm_f(_qmul_f(q, _rotvec_quat_f(dth[0], dth[1], dth[2]))))
+        KH = _mm3(K, H)
+        A = ((1.0 - KH[0][0], -KH[0][1], -KH[0][2]), (-KH[1][0], 1.0 - KH[1][1], -KH[1][2]),
+             (-KH[2][0], -KH[2][1], 1.0 - KH[2][2]))
+        APA = _mmt3(_mm3(A, P), A)
+        KR = tuple((k[0] * r2[0], k[1] * r2[1], k[2] * r2[2]) for k in K)
+        KRK = _mmt3(KR, K)
+        N = [[APA[i][j] + KRK[i][j] for j in range(3)] for i in range(3)]
+        self.P = np.array([[0.5 * (N[i][j] + N[j][i]) for j in range(3)] for i in range(3)])
         self.updates += 1
 
     def roll_pitch(self) -> tuple[float, float]:
-        w, x, y, z = self.q.tolist()  # the third row of _quat_to_dcm(q), in python floats
+        w, x, y, z = self.q.tolist()  # the third row of the DCM (vehicle -> NED) of q
         c20, c21, c22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
         pitch = -math.asin(max(-1.0, min(1.0, c20)))
         roll = math.atan2(c21, c22)

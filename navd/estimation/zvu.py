@@ -34,12 +34,12 @@ class StandstillDetector:
         if self.fw.full:
             # max of the stds = sqrt of the max variance (sqrt is monotonic); unrolled: per step
             fw = self.fw
-            k = len(fw.buf)
+            m = len(fw.buf)
             s0, s1, s2, s3, s4, s5 = fw.s
             q0, q1, q2, q3, q4, q5 = fw.s2
-            self.accel_std = math.sqrt(max(q0 / k - (s0 / k) ** 2, q1 / k - (s1 / k) ** 2, q2 / k - (s2 / k) ** 2,
+            self.accel_std = math.sqrt(max(q0 / m - (s0 / m) ** 2, q1 / m - (s1 / m) ** 2, q2 / m - (s2 / m) ** 2,
                                            0.0))
-            self.gyro_std = math.sqrt(max(q3 / k - (s3 / k) ** 2, q4 / k - (s4 / k) ** 2, q5 / k - (s5 / k) ** 2,
+            self.gyro_std = math.sqrt(max(q3 / m - (s3 / m) ** 2, q4 / m - (s4 / m) ** 2, q5 / m - (s5 / m) ** 2,
                                           0.0))
             # hysteresis: once quiet, stay quiet until 1.5 x the thresholds (no flicker at the edge)
             k = 1.5 if self.imu_quiet else 1.0
