@@ -7,10 +7,14 @@ Prints:
   numpy core vs filterpy's UnscentedKalmanFilter on the identical model (same sigma points,
   sigma points redrawn before the update in both), their agreement, and the speed ratio;
 * the whole engine on the bundled real drive (100 Hz IMU, 1 Hz GNSS, advance_to every 20 ms as
-  the daemon does): seconds of drive per CPU second, per filter, plus accuracy against the RTK
-  reference in the recording (horizontal position / velocity RMS) and the event counts.
+  the daemon does): the real-time factor = seconds of drive per CPU second (``time.process_time``
+  of this process, one core), per filter, plus accuracy against the RTK reference in the recording
+  (horizontal position / velocity RMS) and the event counts.  The goal of issue 9 is >= 300 x for
+  at least one filter in pure numpy.
 
-CPU time is process time on one core; on a shared machine run it twice and take the better.
+CPU time is process time; each engine run is repeated ``--repeat`` times (default 3) and the
+fastest is reported (the outputs are bit-identical between repeats: the engine is deterministic),
+which filters out most of the noise of a shared machine.
 """
 
 from __future__ import annotations
@@ -115,14 +119,15 @@ def _drive() -> tuple[Config, list[Any], list[Any]]:
     stored = rec.config()
     # the drive's sensor set-up (mounting, lever arm) with today's estimation defaults
     cfg = dataclasses.replace(Config(), imu=stored.imu, gnss=stored.gnss, can=stored.can)
-    samples, ref = [], []
+    samples: list[Any] = []
+    ref: list[Any] = []
     for m in rec.messages(topics=["/imu", "/gnss/fix", "/reference"]):
         (ref if m.topic == "/reference" else samples).append(m.value)
     samples.sort(key=lambda s: s.t)
     return cfg, samples, ref
 
 
-def _engine_run(cfg: Config, samples: list[Any], ref: list[Any], name: str) -> dict[str, Any]:
+def _engine_once(cfg: Config, samples: list[Any], name: str) -> tuple[float, list[Any], Engine]:
     eng = Engine(cfg, name)
     out: list[Any] = []
     t_last = -math.inf
@@ -133,7 +138,12 @@ def _engine_run(cfg: Config, samples: list[Any], ref: list[Any], name: str) -> d
             out += eng.advance_to(s.t)
             t_last = s.t
     out += eng.finish()
-    cpu = time.process_time() - t0
+    return time.process_time() - t0, out, eng
+
+
+def _engine_run(cfg: Config, samples: list[Any], ref: list[Any], name: str, repeat: int = 3) -> dict[str, Any]:
+    runs = [_engine_once(cfg, samples, name) for _ in range(max(1, repeat))]
+    cpu, out, eng = min(runs, key=lambda r: r[0])
     span = samples[-1].t - samples[0].t
     frame = LocalFrame(ref[0].lat_deg, ref[0].lon_deg, ref[0].alt_m)
     rt = np.array([r.t for r in ref])
@@ -141,7 +151,8 @@ def _engine_run(cfg: Config, samples: list[Any], ref: list[Any], name: str) -> d
     rvel = np.array([r.vel_enu_mps or [math.nan] * 3 for r in ref])
     pe, ve = [], []
     for st in out:
-        if not isinstance(st, NavState) or st.lat_deg is None or st.mode in ("warming", "aligning"):
+        if not isinstance(st, NavState) or st.lat_deg is None or st.lon_deg is None \
+                or st.mode in ("warming", "aligning"):
             continue
         i = int(np.searchsorted(rt, st.t))
         if i <= 0 or i >= len(rt):
@@ -152,16 +163,18 @@ def _engine_run(cfg: Config, samples: list[Any], ref: list[Any], name: str) -> d
         e = frame.to_enu(st.lat_deg, st.lon_deg, st.alt_m or 0.0)
         pe.append(math.hypot(e[0] - p[0], e[1] - p[1]))
         ve.append(math.hypot(st.vel_enu_mps[0] - v[0], st.vel_enu_mps[1] - v[1]))
+    c = eng.counters
     events: dict[str, int] = {}
     for o in out:
         if isinstance(o, Event):
             events[o.kind] = events.get(o.kind, 0) + 1
-    c = eng.counters
     return {
         "filter": name,
         "drive_s": round(span, 1),
         "cpu_s": round(cpu, 3),
+        "cpu_s_all_runs": [round(r[0], 3) for r in runs],
         "x_real_time": round(span / cpu, 1),
+        "us_per_imu_sample": round(cpu / c["imu"] * 1e6, 1),
         "horiz_pos_rms_m": round(float(np.sqrt(np.mean(np.square(pe)))), 2),
         "horiz_pos_max_m": round(float(np.max(pe)), 2),
         "horiz_vel_rms_mps": round(float(np.sqrt(np.mean(np.square(ve)))), 3),
@@ -174,11 +187,12 @@ def _engine_run(cfg: Config, samples: list[Any], ref: list[Any], name: str) -> d
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--filters", default="ukf,ekf,lkf,kpka,ikf,aekf,pf")
+    ap.add_argument("--repeat", type=int, default=3, help="engine runs per filter; the fastest counts")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     res: dict[str, Any] = {"ukf_step": _ukf_pair()}
     cfg, samples, ref = _drive()
-    res["engine_on_bundled_drive"] = [_engine_run(cfg, samples, ref, n) for n in a.filters.split(",") if n]
+    res["engine_on_bundled_drive"] = [_engine_run(cfg, samples, ref, n, a.repeat) for n in a.filters.split(",") if n]
     if a.json:
         print(json.dumps(res, indent=1))
         return 0
@@ -188,12 +202,21 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  filterpy 2.x              {u['filterpy_ukf_us_per_step']:8.1f} us")
     print(f"  speed-up                  {u['speedup_vs_filterpy']:8.2f} x   (agreement: |dx| "
           f"{u['agreement_after_200_steps']['max_abs_dx']:.1e}, |dP| {u['agreement_after_200_steps']['max_abs_dP']:.1e})")
-    print("\nEngine on the bundled drive (advance_to every 20 ms):")
-    print(f"  {'filter':7s} {'x real time':>11s} {'pos RMS m':>9s} {'pos max m':>9s} {'vel RMS m/s':>11s}"
-          f" {'GNSS acc/rej':>12s}  events")
-    for r in res["engine_on_bundled_drive"]:
-        print(f"  {r['filter']:7s} {r['x_real_time']:11.1f} {r['horiz_pos_rms_m']:9.2f} {r['horiz_pos_max_m']:9.2f}"
-              f" {r['horiz_vel_rms_mps']:11.3f} {r['gnss_accepted']:>6d}/{r['gnss_rejected']:<5d}  {r['events']}")
+    eng = res["engine_on_bundled_drive"]
+    span = eng[0]["drive_s"] if eng else 0.0
+    print(f"\nEngine on the bundled drive ({span:.0f} s, 100 Hz IMU, advance_to every 20 ms), real-time factor ="
+          f" s of drive per CPU s\n(time.process_time, one core, fastest of {a.repeat} runs):")
+    print(f"  {'filter':7s} {'x real time':>11s} {'CPU s':>7s} {'us/IMU':>7s} {'pos RMS m':>9s} {'pos max m':>9s}"
+          f" {'vel RMS m/s':>11s} {'GNSS acc/rej':>12s}  events")
+    for r in eng:
+        print(f"  {r['filter']:7s} {r['x_real_time']:11.1f} {r['cpu_s']:7.3f} {r['us_per_imu_sample']:7.1f}"
+              f" {r['horiz_pos_rms_m']:9.2f} {r['horiz_pos_max_m']:9.2f} {r['horiz_vel_rms_mps']:11.3f}"
+              f" {r['gnss_accepted']:>6d}/{r['gnss_rejected']:<5d}  {r['events']}")
+    if eng:
+        best = max(eng, key=lambda r: r["x_real_time"])
+        met = [r["filter"] for r in eng if r["x_real_time"] >= 300.0]
+        print(f"  goal >= 300 x real time for one filter: {'met by ' + ', '.join(met) if met else 'NOT met'}"
+              f" (best: {best['filter']} {best['x_real_time']:.0f} x)")
     return 0
 
 

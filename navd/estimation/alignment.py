@@ -269,7 +269,8 @@ class AttitudeKF:
         # expected specific force C^T (0, 0, -g) (C: vehicle -> NED), the third row of C times -g
         gx, gy, gz = -g * (2 * (x * z - w * y)), -g * (2 * (y * z + w * x)), -g * (1 - 2 * (x * x + y * y))
         H = ((0.0, -gz, gy), (gz, 0.0, -gx), (-gy, gx, 0.0))  # d(C^T g)/d(dtheta) for C <- C (I + [dtheta x])
-        P = tuple(tuple(r) for r in self.P.tolist())
+        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self.P.tolist()
+        P = ((p00, p01, p02), (p10, p11, p12), (p20, p21, p22))
         HP = _mm3(H, P)
         S = _mmt3(HP, H)
         S = ((S[0][0] + r2[0], S[0][1], S[0][2]), (S[1][0], S[1][1] + r2[1], S[1][2]),
@@ -283,7 +284,9 @@ class AttitudeKF:
         A = ((1.0 - KH[0][0], -KH[0][1], -KH[0][2]), (-KH[1][0], 1.0 - KH[1][1], -KH[1][2]),
              (-KH[2][0], -KH[2][1], 1.0 - KH[2][2]))
         APA = _mmt3(_mm3(A, P), A)
-        KR = tuple((k[0] * r2[0], k[1] * r2[1], k[2] * r2[2]) for k in K)
+        (k00, k01, k02), (k10, k11, k12), (k20, k21, k22) = K
+        KR = ((k00 * r2[0], k01 * r2[1], k02 * r2[2]), (k10 * r2[0], k11 * r2[1], k12 * r2[2]),
+              (k20 * r2[0], k21 * r2[1], k22 * r2[2]))
         KRK = _mmt3(KR, K)
         N = [[APA[i][j] + KRK[i][j] for j in range(3)] for i in range(3)]
         self.P = np.array([[0.5 * (N[i][j] + N[j][i]) for j in range(3)] for i in range(3)])

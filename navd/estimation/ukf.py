@@ -102,8 +102,9 @@ class UnscentedCore:
         n, x = self.n, self.x
         S = np.empty((2 * n + 1, n))
         S[0] = x
-        S[1 : n + 1] = x + L.T
-        S[n + 1 :] = x - L.T
+        Lt = L.T
+        np.add(x, Lt, out=S[1 : n + 1])
+        np.subtract(x, Lt, out=S[n + 1 :])
         return S
 
     def _mean(self, S: np.ndarray, angles: list[int]) -> np.ndarray:
@@ -163,8 +164,8 @@ class UnscentedCore:
         return res
 
     def _check(self) -> None:
-        dg = self.P.diagonal()
-        if not math.isfinite(float(dg.sum()) + float(self.x.sum())) or float(dg.min()) < 0.0:
+        dg = self.P.diagonal().tolist()  # python sum/min of 9 floats: cheaper than 3 numpy reductions
+        if not math.isfinite(sum(dg) + sum(self.x.tolist())) or min(dg) < 0.0:
             self.resets += 1
             self.x = np.where(np.isfinite(self.x), self.x, 0.0)
             self.P = self.P0.copy()

@@ -11,6 +11,7 @@ the odometer.
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -39,6 +40,13 @@ from navd.estimation.ins.rotations import (
 )
 
 HEADING_UNKNOWN_RAD = 30.0 * DEG  # above this heading std the filter aligns itself from GNSS course
+VEL_HISTORY_N = 130  # INS velocity samples kept (>= 10 ms apart): the lag is looked up in the last 1.3 s
+VEL_DELAY_MAX_S = 0.5  # the estimated GNSS velocity lag is kept in [0, this]
+VEL_DELAY_MIN_ACCEL_MPS2 = 0.5  # horizontal acceleration below which a fix says nothing about the lag
+VEL_DELAY_RW_S_SQRTS = 1e-3  # random walk of the lag (receiver filter settings rarely change)
+PULL_ACCEL_MPS2 = 0.35  # 0.2 s mean horizontal acceleration that releases the standstill holds
+PULL_YAW_RATE_RADPS = 1.0 * DEG  # ... or 0.2 s mean yaw rate
+MOUNT_GNSS_LOST_S = 1.5  # no accepted GNSS position for this long: GNSS counts as lost (coarse mounting)
 
 
 def params_from_setup(setup: FilterSetup) -> InsParams:
@@ -101,6 +109,12 @@ class InsFilter(NavFilter):
         self._t_gnss_ok = -math.inf
         self.mount_aligned = not self.p.estimate_mounting
         self._mount_acc = [0.0, 0.0, 0.0]
+        # GNSS velocity lag: INS velocity history (t, vn, ve, vd every >= 10 ms, ~1.3 s) and the
+        # lag estimate (s) with its variance (s^2), learnt from the velocity innovations
+        self._vhist: deque[tuple[float, float, float, float]] = deque(maxlen=VEL_HISTORY_N)
+        self.vel_delay_s = self.p.gnss_vel_delay_s
+        self._vel_delay_var = self.p.gnss_vel_delay_std_s**2
+        self._t_vel_delay = -math.inf
 
     # ------------------------------------------------------------ life cycle
     def initialize(self, init: InitialState) -> None:
@@ -122,12 +136,14 @@ class InsFilter(NavFilter):
         )
         self.kf.initialize(x, sig)
         self.t = init.t
+        self._t_gnss_ok = init.t  # started at a fix
         self.initialized = True
 
     def initialize_nominal(self, t: float, x: Nominal, sigmas: np.ndarray, heading_known: bool = True) -> None:
         """Start directly from a geodetic nominal state (used by the INS runner and the tests)."""
         self.kf.initialize(x, sigmas)
         self.t = t
+        self._t_gnss_ok = t
         self.initialized = True
         self.heading_known = heading_known
 
@@ -142,6 +158,9 @@ class InsFilter(NavFilter):
         self.kf.predict((float(dth[0]), float(dth[1]), float(dth[2])), (float(dv[0]), float(dv[1]), float(dv[2])), dt)
         self.t = float(step.t)
         x = self.kf.x
+        vh = self._vhist
+        if not vh or self.t - vh[-1][0] >= 0.01 - 1e-9:
+            vh.append((self.t, x.v[0], x.v[1], x.v[2]))
         if self.stationary and self._zupt_n >= 5:
             self._check_pull_away(dt)
         if self.stationary:
@@ -172,7 +191,7 @@ class InsFilter(NavFilter):
             return
         if self.t - self._t_nhc < 1.0 / p.nhc_rate_hz - 1e-9:
             return
-        if not self.mount_aligned:
+        if not self._mount_usable():
             self._t_nhc = self.t
             self._mount_coarse()
             return
@@ -218,13 +237,17 @@ class InsFilter(NavFilter):
             out.append(_result("gnss.pos", ok, ratio, y))
         if v_ned is not None and self.p.use_gnss_velocity and self.heading_known and not self.stationary:
             s = max(float(meas.vel_std_mps), self.p.gnss_vel_sigma_floor_mps)
-            if self.p.gnss_vel_delay_s > 0.0:
-                # the receiver velocity is older than its position: compare like with like
-                v_ned = v_ned - self._velocity_at_delay(self.p.gnss_vel_delay_s)
+            d = self.vel_delay_s
+            if d > 0.0 or self.p.estimate_gnss_vel_delay:
+                # the receiver velocity is older than its position: compare like with like,
+                # v_gnss(t) = v(t - d), so add the INS velocity change over the lag
+                v_ned = v_ned + self._velocity_change(d)
             if math.isfinite(v_ned[2]):
                 y, H, R = aiding.gnss_velocity(self.kf, v_ned, s, 1.5 * s)
             else:
                 y, H, R = aiding.gnss_velocity(self.kf, v_ned, s, None)
+            if self.p.estimate_gnss_vel_delay:
+                self._learn_vel_delay(y[:2], H[:2], R[:2, :2])
             ok, ratio = self.kf.update(y, H, R, gate)
             self._count("gnss.vel", ok, ratio)
             out.append(_result("gnss.vel", ok, ratio, y))
@@ -241,14 +264,71 @@ class InsFilter(NavFilter):
         self._event("ins.aligned", f"heading from GNSS course {math.degrees(course) % 360:.1f} deg at {speed:.1f} m/s")
         return True
 
-    def _velocity_at_delay(self, delay_s: float) -> np.ndarray:
-        """Velocity correction v(t - delay) - v(t) from the current acceleration (NED)."""
-        from navd.estimation.ins import earth
+    def _vel_at(self, t: float) -> tuple[float, float, float]:
+        """INS velocity (NED) at time t from the history (linear interpolation, clamped)."""
+        vh = self._vhist
+        if not vh:
+            v = self.kf.x.v
+            return v[0], v[1], v[2]
+        if t >= vh[-1][0]:
+            return vh[-1][1], vh[-1][2], vh[-1][3]
+        prev = nxt = vh[0]
+        if t <= prev[0]:
+            return prev[1], prev[2], prev[3]
+        for cur in reversed(vh):  # the lag is short: search from the newest
+            if cur[0] <= t:
+                prev = cur
+                break
+            nxt = cur
+        r = (t - prev[0]) / max(nxt[0] - prev[0], 1e-9)
+        return (prev[1] + r * (nxt[1] - prev[1]), prev[2] + r * (nxt[2] - prev[2]), prev[3] + r * (nxt[3] - prev[3]))
 
-        x = self.kf.x
-        f_n = self.kf.dcm() @ np.asarray(self.kf.last_f_b)
-        a = f_n + np.array((0.0, 0.0, earth.gravity_mps2(x.lat, x.h)))
-        return -a * delay_s
+    def _velocity_change(self, delay_s: float) -> np.ndarray:
+        """INS velocity change v(t) - v(t - delay) over the last ``delay_s`` (NED, m/s)."""
+        a = self._vel_at(self.t)
+        b = self._vel_at(self.t - delay_s)
+        return np.array((a[0] - b[0], a[1] - b[1], a[2] - b[2]))
+
+    def _learn_vel_delay(self, y: np.ndarray, H: np.ndarray, R: np.ndarray) -> None:
+        """Refine the GNSS velocity lag from the horizontal velocity innovations.
+
+        With the lag compensated by the estimate d, the innovation is
+        y = v_ins(t) - v_gnss(t) - (v_ins(t) - v_ins(t - d)) ~ a(t - d) (d_true - d) + noise:
+        a scalar Kalman filter on d with H = the INS acceleration at t - d (central
+        difference over 0.2 s of the history), R = the innovation covariance of the
+        fix.  Only while accelerating or turning (otherwise the fix carries no
+        information on the lag), gated at 3 sigma.
+        """
+        d = self.vel_delay_s
+        if math.isfinite(self._t_vel_delay):
+            self._vel_delay_var += VEL_DELAY_RW_S_SQRTS**2 * max(self.t - self._t_vel_delay, 0.0)
+        self._t_vel_delay = self.t
+        tc = self.t - d
+        v1 = self._vel_at(tc + 0.1)
+        v0 = self._vel_at(tc - 0.1)
+        if not self._vhist or self._vhist[0][0] > tc - 0.1:
+            return  # not enough history yet
+        a = np.array(((v1[0] - v0[0]) / 0.2, (v1[1] - v0[1]) / 0.2))
+        if float(np.hypot(a[0], a[1])) < VEL_DELAY_MIN_ACCEL_MPS2:
+            return
+        P = self.kf.P
+        S = H @ P @ H.T + R
+        pd = self._vel_delay_var
+        for i in range(2):
+            si = float(S[i, i]) + a[i] * a[i] * pd
+            if y[i] * y[i] > 9.0 * si:
+                continue
+            k = pd * a[i] / si
+            d += k * float(y[i])
+            pd *= 1.0 - k * a[i]
+        self.vel_delay_s = min(max(d, 0.0), VEL_DELAY_MAX_S)
+        self._vel_delay_var = max(pd, 1e-8)
+
+    def _mount_usable(self) -> bool:
+        """NHC and odometer may run: the coarse mounting is done, or GNSS is lost before it could be
+        (without GNSS it cannot be collected, and the configured mounting with its prior std in the
+        mounting states constrains the drift far better than no NHC at all)."""
+        return self.mount_aligned or self.t - self._t_gnss_ok > MOUNT_GNSS_LOST_S
 
     def _mount_coarse(self) -> None:
         """Coarse IMU-to-vehicle pitch/yaw misalignment from the body-frame velocity direction.
@@ -263,7 +343,7 @@ class InsFilter(NavFilter):
         speed = math.hypot(vn[0], vn[1])
         if speed < max(p.nhc_min_speed_mps, 3.0) or abs(self.kf.last_omega_b[2]) > 5.0 * DEG:
             return
-        if self.t - self._t_gnss_ok > 1.5:
+        if self.t - self._t_gnss_ok > MOUNT_GNSS_LOST_S:
             return
         v_b = self.kf.dcm().T @ vn
         self._mount_acc[0] += math.atan2(-v_b[2], math.hypot(v_b[0], v_b[1]))
@@ -281,7 +361,7 @@ class InsFilter(NavFilter):
             self._event("ins.mounting", f"coarse mounting pitch {math.degrees(x.mount[0]):.2f} deg, yaw {math.degrees(x.mount[1]):.2f} deg")
 
     def update_speed(self, meas: SpeedMeasurement) -> UpdateResult:
-        if not self.initialized or not self.heading_known or self.stationary or not self.mount_aligned:
+        if not self.initialized or not self.heading_known or self.stationary or not self._mount_usable():
             return _result("wheel.speed", False, 0.0)
         y, H, R = aiding.odometer(self.kf, float(meas.speed_mps), max(float(meas.std_mps), 1e-3))
         ok, ratio = self.kf.update(y, H, R, meas.gate_sigma)
@@ -295,6 +375,13 @@ class InsFilter(NavFilter):
         # once the stop has settled (ZVU accepted for a while) a ZVU that no longer fits means
         # the car pulls away before the standstill detector noticed: release the holds at once
         gate = self.p.pseudo_gate_sd if self._zupt_n >= 5 else None
+        if gate is None:
+            # the stop has not settled yet: the detector may fire while the car still rolls
+            # slowly (no GNSS speed in an outage); a ZVU with its static std would then force the
+            # roll-out deceleration into tilt and accelerometer bias.  Until settled, the
+            # innovation itself inflates R (robust ZVU): a rolling car is pulled to rest
+            # gently, a stopped one (innovation << std) gets the full update.
+            R = R + np.diag(y * y)
         ok, ratio = self.kf.update(y, H, R, gate, gate_floor=0.03)
         if not ok:
             self._moving_veto = True
@@ -351,7 +438,7 @@ class InsFilter(NavFilter):
         m[0] += k * (a[0] - m[0])
         m[1] += k * (a[1] - m[1])
         m[2] += k * (self.kf.last_omega_b[2] - m[2])
-        if math.hypot(m[0], m[1]) > 0.35 or abs(m[2]) > 1.0 * DEG:
+        if math.hypot(m[0], m[1]) > PULL_ACCEL_MPS2 or abs(m[2]) > PULL_YAW_RATE_RADPS:
             self._moving_veto = True
             self._release_holds()
             self._event("ins.moving", "standstill released: the IMU shows the car moving")
@@ -430,6 +517,7 @@ class InsFilter(NavFilter):
         P[IP:IP + 3, IP:IP + 3] = np.diag((std[1] ** 2, std[0] ** 2, std[2] ** 2))
         s = max(float(meas.vel_std_mps), self.p.gnss_vel_sigma_floor_mps)
         P[IV:IV + 3, IV:IV + 3] = np.eye(3) * s * s
+        self._vhist.clear()  # the velocity jumped: no lag compensation across the reset
         self._event("ins.reset_to_gnss", "position and velocity set to the GNSS fix")
 
     # ------------------------------------------------------------ outputs
@@ -488,6 +576,7 @@ class InsFilter(NavFilter):
             "nhc_test_ratio": float(self.last_ratio.get("nhc", 0.0)),
             "zero_rate_test_ratio": float(self.last_ratio.get("zvu.rate", 0.0)),
             "mounting_aligned": 1.0 if self.mount_aligned else 0.0,
+            "gnss_vel_delay_s": self.vel_delay_s,
         }
 
     def diagnostics(self) -> dict[str, Any]:

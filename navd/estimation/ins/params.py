@@ -44,7 +44,9 @@ class InsParams:
     gnss_vel_sigma_floor_mps: float = 0.1
     gnss_pos_default_sigma_m: float = 3.0
     gnss_vel_default_sigma_mps: float = 0.3
-    gnss_vel_delay_s: float = 0.0  # extra lag of the receiver velocity behind its position
+    gnss_vel_delay_s: float = 0.0  # extra lag of the receiver velocity behind its position (initial value)
+    estimate_gnss_vel_delay: bool = True  # refine the lag online from the velocity innovations
+    gnss_vel_delay_std_s: float = 0.1  # prior std of the lag
     use_gnss_velocity: bool = True
     gate_sd: float = 5.0  # innovation gate (standard deviations) for GNSS
     pseudo_gate_sd: float = 3.0  # gate for NHC / odometer
@@ -127,6 +129,8 @@ def params_from_config(cfg: Any) -> InsParams:
             odo_scale_sigma=ins.odo_scale_std,
             odo_lever_arm_m=tuple(float(v) for v in ins.odo_lever_arm_m),
             gnss_vel_delay_s=ins.gnss_vel_delay_s,
+            estimate_gnss_vel_delay=ins.estimate_gnss_vel_delay,
+            gnss_vel_delay_std_s=ins.gnss_vel_delay_std_s,
             use_gnss_velocity=ins.use_gnss_velocity,
             estimate_mounting=ins.estimate_mounting,
             mount_sigma_rad=ins.mounting_std_deg * DEG,
