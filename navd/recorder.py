@@ -224,8 +224,12 @@ class McapRecorder:
     def abort(self) -> None:
         """Close the file without finishing it (the ``.part`` stays for recovery)."""
         if not self._closed:
-            self._file.close()
             self._closed = True
+            try:
+                self._file.close()
+            except OSError as e:
+                # e.g. a full disk: the buffered tail is lost, what was flushed stays recoverable
+                log.warning("recording %s: closing after an error lost unflushed data: %s", self.part_path, e)
 
     @property
     def closed(self) -> bool:

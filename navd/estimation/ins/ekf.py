@@ -3,7 +3,7 @@
 Error state (24): position NED (m), velocity NED (m/s), attitude error phi
 (rad, nav frame), gyro bias (rad/s), accel bias (m/s^2), gyro and accel
 scale-factor errors (-), odometer scale-factor error (-), residual IMU-to-
-vehicle mounting pitch and yaw (rad).
+vehicle mounting pitch and yaw (rad), lag of the GNSS velocity (s).
 
 Conventions (one per state group, used consistently by F, H and feedback):
   position / velocity:  dx = estimate - true           (feedback: subtract)
@@ -25,10 +25,13 @@ from navd.estimation.ins.mechanization import Nominal, Vec3, compensate, mechani
 from navd.estimation.ins.params import InsParams
 from navd.estimation.ins.rotations import qmul, qnormalize, quat_to_dcm, rotvec_to_quat
 
-NX = 24
+NX = 25
 IP, IV, IA, IBG, IBA, ISG, ISA = 0, 3, 6, 9, 12, 15, 18
 ISO = 21  # odometer scale
 IM = 22  # mounting pitch, yaw (2)
+ID = 24  # lag of the GNSS velocity (s)
+VEL_DELAY_MAX_S = 0.5  # the lag estimate is kept in [0, this]
+VEL_DELAY_RW_S_SQRTS = 1e-3  # random walk of the lag (receiver settings rarely change)
 
 
 def skew(v: Vec3 | np.ndarray) -> np.ndarray:
@@ -86,6 +89,7 @@ class InsEkf:
         q[ISA:ISA + 3] = 2.0 * p.accel_scale_sigma**2 / p.accel_scale_tau_s
         q[ISO] = p.odo_scale_rw_per_sqrts**2
         q[IM:IM + 2] = p.mount_rw_rad_sqrts**2 if p.estimate_mounting else 0.0
+        q[ID] = VEL_DELAY_RW_S_SQRTS**2 if p.estimate_gnss_vel_delay else 0.0
         return q
 
     def _variance_floor(self) -> np.ndarray:
@@ -99,6 +103,7 @@ class InsEkf:
         f[ISA:ISA + 3] = (1e-6) ** 2
         f[ISO] = (1e-5) ** 2
         f[IM:IM + 2] = (1e-4 * math.pi / 180) ** 2
+        f[ID] = (1e-4) ** 2 if self.p.estimate_gnss_vel_delay else 0.0
         return f
 
     def _variance_ceiling(self) -> np.ndarray:
@@ -113,6 +118,7 @@ class InsEkf:
         c[ISA:ISA + 3] = p.scale_limit**2
         c[ISO] = 0.2**2
         c[IM:IM + 2] = (10 * math.pi / 180) ** 2
+        c[ID] = VEL_DELAY_MAX_S**2
         return c
 
     def initialize(self, x: Nominal, sigmas: np.ndarray) -> None:
@@ -122,6 +128,9 @@ class InsEkf:
         if not self.p.estimate_mounting:
             self.P[IM:IM + 2, :] = 0.0
             self.P[:, IM:IM + 2] = 0.0
+        if not self.p.estimate_gnss_vel_delay:
+            self.P[ID, :] = 0.0
+            self.P[:, ID] = 0.0
         self._acc_dt = 0.0
         self._acc_dth = [0.0, 0.0, 0.0]
         self._acc_dv = [0.0, 0.0, 0.0]
@@ -139,6 +148,7 @@ class InsEkf:
         s[ISA:ISA + 3] = p.accel_scale_sigma
         s[ISO] = p.odo_scale_sigma
         s[IM:IM + 2] = p.mount_sigma_rad if p.estimate_mounting else 0.0
+        s[ID] = p.gnss_vel_delay_std_s if p.estimate_gnss_vel_delay else 0.0
         return s
 
     # ------------------------------------------------------------ time update
@@ -304,6 +314,9 @@ class InsEkf:
         if not self.p.estimate_mounting:
             P[IM:IM + 2, :] = 0.0
             P[:, IM:IM + 2] = 0.0
+        if not self.p.estimate_gnss_vel_delay:
+            P[ID, :] = 0.0
+            P[:, ID] = 0.0
         return P
 
     def feedback(self, dx: np.ndarray) -> None:
@@ -324,6 +337,8 @@ class InsEkf:
             x.sg[i] = min(max(x.sg[i] + d[ISG + i], -ls), ls)
             x.sa[i] = min(max(x.sa[i] + d[ISA + i], -ls), ls)
         x.s_odo = min(max(x.s_odo + d[ISO], -0.2), 0.2)
+        if p.estimate_gnss_vel_delay:
+            x.vel_delay = min(max(x.vel_delay + d[ID], 0.0), VEL_DELAY_MAX_S)
         if p.estimate_mounting and not self.hold_heading:  # (not observable at standstill)
             x.mount[0] += d[IM]
             x.mount[1] += d[IM + 1]

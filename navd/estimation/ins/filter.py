@@ -247,7 +247,10 @@ class InsFilter(NavFilter):
             else:
                 y, H, R = aiding.gnss_velocity(self.kf, v_ned, s, None)
             if self.p.estimate_gnss_vel_delay:
-                self._learn_vel_delay(y[:2], H[:2], R[:2, :2])
+                a_h = self._learn_vel_delay(y[:2], H[:2], R[:2, :2])
+                # the lag is uncertain: its std times the acceleration is extra velocity noise
+                R[0, 0] += a_h[0] * a_h[0] * self._vel_delay_var
+                R[1, 1] += a_h[1] * a_h[1] * self._vel_delay_var
             ok, ratio = self.kf.update(y, H, R, gate)
             self._count("gnss.vel", ok, ratio)
             out.append(_result("gnss.vel", ok, ratio, y))
@@ -289,7 +292,7 @@ class InsFilter(NavFilter):
         b = self._vel_at(self.t - delay_s)
         return np.array((a[0] - b[0], a[1] - b[1], a[2] - b[2]))
 
-    def _learn_vel_delay(self, y: np.ndarray, H: np.ndarray, R: np.ndarray) -> None:
+    def _learn_vel_delay(self, y: np.ndarray, H: np.ndarray, R: np.ndarray) -> tuple[float, float]:
         """Refine the GNSS velocity lag from the horizontal velocity innovations.
 
         With the lag compensated by the estimate d, the innovation is
@@ -297,7 +300,8 @@ class InsFilter(NavFilter):
         a scalar Kalman filter on d with H = the INS acceleration at t - d (central
         difference over 0.2 s of the history), R = the innovation covariance of the
         fix.  Only while accelerating or turning (otherwise the fix carries no
-        information on the lag), gated at 3 sigma.
+        information on the lag), gated at 3 sigma.  Returns the horizontal INS
+        acceleration (N, E, m/s^2) used.
         """
         d = self.vel_delay_s
         if math.isfinite(self._t_vel_delay):
@@ -307,10 +311,10 @@ class InsFilter(NavFilter):
         v1 = self._vel_at(tc + 0.1)
         v0 = self._vel_at(tc - 0.1)
         if not self._vhist or self._vhist[0][0] > tc - 0.1:
-            return  # not enough history yet
+            return 0.0, 0.0  # not enough history yet
         a = np.array(((v1[0] - v0[0]) / 0.2, (v1[1] - v0[1]) / 0.2))
         if float(np.hypot(a[0], a[1])) < VEL_DELAY_MIN_ACCEL_MPS2:
-            return
+            return float(a[0]), float(a[1])
         P = self.kf.P
         S = H @ P @ H.T + R
         pd = self._vel_delay_var
@@ -323,6 +327,7 @@ class InsFilter(NavFilter):
             pd *= 1.0 - k * a[i]
         self.vel_delay_s = min(max(d, 0.0), VEL_DELAY_MAX_S)
         self._vel_delay_var = max(pd, 1e-8)
+        return float(a[0]), float(a[1])
 
     def _mount_usable(self) -> bool:
         """NHC and odometer may run: the coarse mounting is done, or GNSS is lost before it could be
