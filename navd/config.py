@@ -290,7 +290,7 @@ class InsConfig:
     odo_scale_std: float = spec(doc="initial std of the odometer (wheel speed) scale-factor state", minimum=0, default=0.02)
     odo_lever_arm_m: list[float] = spec(doc="IMU to the wheel/NHC reference point (rear axle centre) in the vehicle frame (forward, right, down)", unit="m", length=3, default_factory=lambda: [0.0, 0.0, 0.0])
     gnss_vel_delay_s: float = spec(doc="lag of the receiver velocity behind its position (compensated with the INS velocity history); the initial value when estimated", unit="s", minimum=0, maximum=1, default=0.0)
-    estimate_gnss_vel_delay: bool = spec(doc="refine the GNSS velocity lag online from the velocity innovations while accelerating or turning", default=True)
+    estimate_gnss_vel_delay: bool = spec(doc="estimate the GNSS velocity lag as a filter state (observable while accelerating or turning)", default=True)
     gnss_vel_delay_std_s: float = spec(doc="prior std of the GNSS velocity lag (when estimated)", unit="s", minimum=0.001, maximum=1, default=0.1)
     use_gnss_velocity: bool = spec(doc="fuse GNSS velocity (else position only)", default=True)
     estimate_mounting: bool = spec(doc="estimate the residual IMU-to-vehicle pitch and heading misalignment (coarse from the velocity direction, then as states)", default=True)

@@ -1,6 +1,6 @@
 """Error-state extended Kalman filter for the strapdown INS (closed loop).
 
-Error state (24): position NED (m), velocity NED (m/s), attitude error phi
+Error state (25): position NED (m), velocity NED (m/s), attitude error phi
 (rad, nav frame), gyro bias (rad/s), accel bias (m/s^2), gyro and accel
 scale-factor errors (-), odometer scale-factor error (-), residual IMU-to-
 vehicle mounting pitch and yaw (rad), lag of the GNSS velocity (s).
@@ -8,7 +8,7 @@ vehicle mounting pitch and yaw (rad), lag of the GNSS velocity (s).
 Conventions (one per state group, used consistently by F, H and feedback):
   position / velocity:  dx = estimate - true           (feedback: subtract)
   attitude:             C_est = (I - [phi x]) C_true    (feedback: q <- q(phi) * q)
-  sensor errors, odometer scale, mounting: dx = true - estimate (feedback: add)
+  sensor errors, odometer scale, mounting, GNSS velocity lag: dx = true - estimate (feedback: add)
 Biases and scale factors are first-order Gauss-Markov in the covariance; the
 nominal values stay constant between updates (the error state is reset to
 zero after each feedback), as in KF-GINS.

@@ -27,7 +27,7 @@ from navd.estimation.base import (
     UpdateResult,
 )
 from navd.estimation.ins import aiding
-from navd.estimation.ins.ekf import IA, IBA, IBG, IM, IP, ISO, IV, NX, InsEkf
+from navd.estimation.ins.ekf import IA, IBA, IBG, ID, IM, IP, ISO, IV, NX, InsEkf
 from navd.estimation.ins.mechanization import Nominal
 from navd.estimation.ins.params import DEG, InsParams, params_from_config
 from navd.estimation.ins.rotations import (
@@ -41,9 +41,6 @@ from navd.estimation.ins.rotations import (
 
 HEADING_UNKNOWN_RAD = 30.0 * DEG  # above this heading std the filter aligns itself from GNSS course
 VEL_HISTORY_N = 130  # INS velocity samples kept (>= 10 ms apart): the lag is looked up in the last 1.3 s
-VEL_DELAY_MAX_S = 0.5  # the estimated GNSS velocity lag is kept in [0, this]
-VEL_DELAY_MIN_ACCEL_MPS2 = 0.5  # horizontal acceleration below which a fix says nothing about the lag
-VEL_DELAY_RW_S_SQRTS = 1e-3  # random walk of the lag (receiver filter settings rarely change)
 PULL_ACCEL_MPS2 = 0.35  # 0.2 s mean horizontal acceleration that releases the standstill holds
 PULL_YAW_RATE_RADPS = 1.0 * DEG  # ... or 0.2 s mean yaw rate
 MOUNT_GNSS_LOST_S = 1.5  # no accepted GNSS position for this long: GNSS counts as lost (coarse mounting)
@@ -109,12 +106,9 @@ class InsFilter(NavFilter):
         self._t_gnss_ok = -math.inf
         self.mount_aligned = not self.p.estimate_mounting
         self._mount_acc = [0.0, 0.0, 0.0]
-        # GNSS velocity lag: INS velocity history (t, vn, ve, vd every >= 10 ms, ~1.3 s) and the
-        # lag estimate (s) with its variance (s^2), learnt from the velocity innovations
+        # INS velocity history (t, vn, ve, vd every >= 10 ms, ~1.3 s): the GNSS velocity is compared
+        # with the INS velocity at the fix's epoch minus the lag (state ID)
         self._vhist: deque[tuple[float, float, float, float]] = deque(maxlen=VEL_HISTORY_N)
-        self.vel_delay_s = self.p.gnss_vel_delay_s
-        self._vel_delay_var = self.p.gnss_vel_delay_std_s**2
-        self._t_vel_delay = -math.inf
 
     # ------------------------------------------------------------ life cycle
     def initialize(self, init: InitialState) -> None:
@@ -126,6 +120,7 @@ class InsFilter(NavFilter):
         )
         x.bg = [float(v) for v in init.gyro_bias_radps]
         x.ba = [float(v) for v in init.accel_bias_mps2]
+        x.vel_delay = self.p.gnss_vel_delay_s
         hstd = float(init.heading_std_rad) if math.isfinite(init.heading_std_rad) else math.pi
         self.heading_known = hstd < HEADING_UNKNOWN_RAD
         bg_known = bool(np.any(np.asarray(init.gyro_bias_radps) != 0.0))
@@ -142,6 +137,8 @@ class InsFilter(NavFilter):
     def initialize_nominal(self, t: float, x: Nominal, sigmas: np.ndarray, heading_known: bool = True) -> None:
         """Start directly from a geodetic nominal state (used by the INS runner and the tests)."""
         self.kf.initialize(x, sigmas)
+        if x.vel_delay == 0.0:
+            x.vel_delay = self.p.gnss_vel_delay_s
         self.t = t
         self._t_gnss_ok = t
         self.initialized = True
@@ -237,7 +234,7 @@ class InsFilter(NavFilter):
             out.append(_result("gnss.pos", ok, ratio, y))
         if v_ned is not None and self.p.use_gnss_velocity and self.heading_known and not self.stationary:
             s = max(float(meas.vel_std_mps), self.p.gnss_vel_sigma_floor_mps)
-            d = self.vel_delay_s
+            d = self.kf.x.vel_delay
             if d > 0.0 or self.p.estimate_gnss_vel_delay:
                 # the receiver velocity is older than its position: compare like with like,
                 # v_gnss(t) = v(t - d), so add the INS velocity change over the lag
@@ -247,10 +244,9 @@ class InsFilter(NavFilter):
             else:
                 y, H, R = aiding.gnss_velocity(self.kf, v_ned, s, None)
             if self.p.estimate_gnss_vel_delay:
-                a_h = self._learn_vel_delay(y[:2], H[:2], R[:2, :2])
-                # the lag is uncertain: its std times the acceleration is extra velocity noise
-                R[0, 0] += a_h[0] * a_h[0] * self._vel_delay_var
-                R[1, 1] += a_h[1] * a_h[1] * self._vel_delay_var
+                # lag state: y = dv + a(t - d) (d_true - d), a from the velocity history
+                a = self._accel_at(self.t - d)
+                H[:, ID] = a[:H.shape[0]]
             ok, ratio = self.kf.update(y, H, R, gate)
             self._count("gnss.vel", ok, ratio)
             out.append(_result("gnss.vel", ok, ratio, y))
@@ -292,42 +288,13 @@ class InsFilter(NavFilter):
         b = self._vel_at(self.t - delay_s)
         return np.array((a[0] - b[0], a[1] - b[1], a[2] - b[2]))
 
-    def _learn_vel_delay(self, y: np.ndarray, H: np.ndarray, R: np.ndarray) -> tuple[float, float]:
-        """Refine the GNSS velocity lag from the horizontal velocity innovations.
-
-        With the lag compensated by the estimate d, the innovation is
-        y = v_ins(t) - v_gnss(t) - (v_ins(t) - v_ins(t - d)) ~ a(t - d) (d_true - d) + noise:
-        a scalar Kalman filter on d with H = the INS acceleration at t - d (central
-        difference over 0.2 s of the history), R = the innovation covariance of the
-        fix.  Only while accelerating or turning (otherwise the fix carries no
-        information on the lag), gated at 3 sigma.  Returns the horizontal INS
-        acceleration (N, E, m/s^2) used.
-        """
-        d = self.vel_delay_s
-        if math.isfinite(self._t_vel_delay):
-            self._vel_delay_var += VEL_DELAY_RW_S_SQRTS**2 * max(self.t - self._t_vel_delay, 0.0)
-        self._t_vel_delay = self.t
-        tc = self.t - d
-        v1 = self._vel_at(tc + 0.1)
-        v0 = self._vel_at(tc - 0.1)
-        if not self._vhist or self._vhist[0][0] > tc - 0.1:
-            return 0.0, 0.0  # not enough history yet
-        a = np.array(((v1[0] - v0[0]) / 0.2, (v1[1] - v0[1]) / 0.2))
-        if float(np.hypot(a[0], a[1])) < VEL_DELAY_MIN_ACCEL_MPS2:
-            return float(a[0]), float(a[1])
-        P = self.kf.P
-        S = H @ P @ H.T + R
-        pd = self._vel_delay_var
-        for i in range(2):
-            si = float(S[i, i]) + a[i] * a[i] * pd
-            if y[i] * y[i] > 9.0 * si:
-                continue
-            k = pd * a[i] / si
-            d += k * float(y[i])
-            pd *= 1.0 - k * a[i]
-        self.vel_delay_s = min(max(d, 0.0), VEL_DELAY_MAX_S)
-        self._vel_delay_var = max(pd, 1e-8)
-        return float(a[0]), float(a[1])
+    def _accel_at(self, t: float) -> np.ndarray:
+        """INS acceleration (NED, m/s^2) at t: central difference over 0.2 s of the velocity history."""
+        v1 = self._vel_at(t + 0.1)
+        v0 = self._vel_at(t - 0.1)
+        if not self._vhist or self._vhist[0][0] > t - 0.1:
+            return np.zeros(3)  # not enough history yet: no information on the lag
+        return np.array(((v1[0] - v0[0]) / 0.2, (v1[1] - v0[1]) / 0.2, (v1[2] - v0[2]) / 0.2))
 
     def _mount_usable(self) -> bool:
         """NHC and odometer may run: the coarse mounting is done, or GNSS is lost before it could be
@@ -581,7 +548,8 @@ class InsFilter(NavFilter):
             "nhc_test_ratio": float(self.last_ratio.get("nhc", 0.0)),
             "zero_rate_test_ratio": float(self.last_ratio.get("zvu.rate", 0.0)),
             "mounting_aligned": 1.0 if self.mount_aligned else 0.0,
-            "gnss_vel_delay_s": self.vel_delay_s,
+            "gnss_vel_delay_s": x.vel_delay,
+            "gnss_vel_delay_std_s": math.sqrt(max(P[ID, ID], 0.0)),
         }
 
     def diagnostics(self) -> dict[str, Any]:

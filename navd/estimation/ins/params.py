@@ -44,8 +44,8 @@ class InsParams:
     gnss_vel_sigma_floor_mps: float = 0.1
     gnss_pos_default_sigma_m: float = 3.0
     gnss_vel_default_sigma_mps: float = 0.3
-    gnss_vel_delay_s: float = 0.0  # extra lag of the receiver velocity behind its position (initial value)
-    estimate_gnss_vel_delay: bool = True  # refine the lag online from the velocity innovations
+    gnss_vel_delay_s: float = 0.0  # lag of the receiver velocity behind its position (initial value), s
+    estimate_gnss_vel_delay: bool = True  # estimate the lag as error state 24 (ekf.ID)
     gnss_vel_delay_std_s: float = 0.1  # prior std of the lag
     use_gnss_velocity: bool = True
     gate_sd: float = 5.0  # innovation gate (standard deviations) for GNSS
