@@ -238,4 +238,7 @@ def _sigkill_then_restart(tmp_path: Path, disk: Path, small_fs: bool) -> None:
     assert len(after_restore) > 50 and len(after_stop) > 100
     assert summary["recorder"]["state"] == "stopped"
     q = [x for x in of(obs, "query") if x["what"] == "diagnostics" and x["replies"] == 1]
-    assert q[-1]["recorder"] == "stopped" and q[-1]["devices"]["imu"] == "ok"
+    # the demo stops its emulators just before the daemon (so every sent sample is recorded): a query
+    # answered in that last moment may see the IMU disconnected, so look for one with recording stopped
+    # while the IMU was still delivering
+    assert any(x["recorder"] == "stopped" and x["devices"]["imu"] == "ok" for x in q), q[-3:]
