@@ -240,7 +240,9 @@ def test_tcp_motion_service_with_console() -> None:
     assert emu.rate_hz == 200.0 and emu.gselect == 2  # configured through the Lua console
     assert len(samples) > 150
     # (the identity / device list may be gone: pyserial's socket open() discards what already arrived)
-    assert drv.counters()["bad_frames"] == 0
+    # at most the one message cut at connect time: pyserial's socket open() drops bytes already received,
+    # so the stream can start inside a message; everything after it must be clean
+    assert drv.counters()["bad_frames"] <= 1
     assert statistics.mean(s.accel_mps2[2] for s in samples) == pytest.approx(9.81, abs=0.05)
 
 
