@@ -241,31 +241,12 @@ def _propagate4(P: list[list[float]], dt: float, a2: float, a3: float, b2: float
     return [[n00, n01, m02, m03], [n01, n11, m12, m13], [m02, m12, p22, p23], [m03, m13, p23, p33]]
 
 
-class LkfCore:
-    """Linear KF, x = [d (m), v (m/s), b (m/s^2)], input forward specific force f: a = f - b.
+class _DistanceSpeedCore:
+    """State [d (m), v (m/s), b (m/s^2), ...] and covariance kept as python floats (``_s``, ``_P``: the
+    per-step prediction is cheaper so), with the accessors every 1-D core shares."""
 
-    State and covariance are kept as python floats (``_x``, ``_P``: the per-step prediction is
-    cheaper so); ``x`` and ``P`` are numpy views for tests and studies (get: a copy; set: converts)."""
-
-    kind = "lkf"
-
-    def __init__(self, noise: Any, params: Any) -> None:
-        self.noise = noise
-        self.params = params
-        self._x = [0.0, 0.0, 0.0]
-        self._P = np.diag([1.0, 1.0, noise.accel_bias_var()]).tolist()
-        self.t = 0.0
-        self.a = 0.0
-        self._q_dt = math.nan
-        self._q = (0.0, 0.0)
-
-    @property
-    def x(self) -> np.ndarray:
-        return np.array(self._x)
-
-    @x.setter
-    def x(self, v: np.ndarray) -> None:
-        self._x = [float(e) for e in np.asarray(v, float).ravel()]
+    _s: list[float]
+    _P: list[list[float]]
 
     @property
     def P(self) -> np.ndarray:
@@ -275,13 +256,12 @@ class LkfCore:
     def P(self, v: np.ndarray) -> None:
         self._P = np.asarray(v, float).tolist()
 
-    def init(self, v: float, v_std: float, b: float) -> None:
-        self._x = [0.0, float(v), float(b)]
-        self._P = np.diag([0.01, v_std**2, self.noise.accel_bias_var()]).tolist()
+    def _set_state(self, v: np.ndarray) -> None:
+        self._s = [float(e) for e in np.asarray(v, float).ravel()]
 
     def reset_speed(self, v: float, v_std: float) -> None:
         """Speed set (after a reset to GNSS); distance and bias kept, their correlations dropped."""
-        self._x[1] = float(v)
+        self._s[1] = float(v)
         P = self._P
         for i in range(len(P)):
             P[1][i] = P[i][1] = 0.0
@@ -289,7 +269,7 @@ class LkfCore:
 
     @property
     def speed(self) -> float:
-        return self._x[1]
+        return self._s[1]
 
     @property
     def speed_var(self) -> float:
@@ -297,11 +277,41 @@ class LkfCore:
 
     @property
     def distance(self) -> float:
-        return self._x[0]
+        return self._s[0]
 
     @property
     def bias(self) -> float:
-        return self._x[2]
+        return self._s[2]
+
+
+class LkfCore(_DistanceSpeedCore):
+    """Linear KF, x = [d (m), v (m/s), b (m/s^2)], input forward specific force f: a = f - b.
+
+    ``x`` and ``P`` are numpy views of ``_s`` and ``_P`` for tests and studies (get: a copy; set: converts)."""
+
+    kind = "lkf"
+
+    def __init__(self, noise: Any, params: Any) -> None:
+        self.noise = noise
+        self.params = params
+        self._s = [0.0, 0.0, 0.0]
+        self._P = np.diag([1.0, 1.0, noise.accel_bias_var()]).tolist()
+        self.t = 0.0
+        self.a = 0.0
+        self._q_dt = math.nan
+        self._q = (0.0, 0.0)
+
+    @property
+    def x(self) -> np.ndarray:
+        return np.array(self._s)
+
+    @x.setter
+    def x(self, v: np.ndarray) -> None:
+        self._set_state(v)
+
+    def init(self, v: float, v_std: float, b: float) -> None:
+        self._s = [0.0, float(v), float(b)]
+        self._P = np.diag([0.01, v_std**2, self.noise.accel_bias_var()]).tolist()
 
     def _noise_terms(self, dt: float) -> tuple[float, float]:
         """(accel variance of the step mean, bias variance per step) for dt (cached: dt repeats)."""
@@ -312,10 +322,10 @@ class LkfCore:
 
     def predict(self, t: float, dt: float, f: float) -> None:
         self.t = t
-        d, v, b = self._x
+        d, v, b = self._s
         a = f - b
         self.a = a
-        self._x = [d + v * dt + 0.5 * a * dt * dt, v + a * dt, b]
+        self._s = [d + v * dt + 0.5 * a * dt * dt, v + a * dt, b]
         h = 0.5 * dt * dt
         P = _propagate3(self._P, dt, -h, -dt)
         q, qb = self._noise_terms(dt)
@@ -332,7 +342,7 @@ class LkfCore:
         return 0.0
 
     def _update(self, z: float, row: int, r: float, kind: str, gate: float) -> UpdateResult:
-        x, P = np.array(self._x), np.array(self._P)  # updates are rare (<= 5 Hz): numpy here
+        x, P = np.array(self._s), np.array(self._P)  # updates are rare (<= 5 Hz): numpy here
         H = np.zeros((1, 3))
         H[0, row] = 1.0
         y = np.array([z - x[row]])
@@ -344,7 +354,7 @@ class LkfCore:
         f = self.gain_correction(self.t)
         if f:
             K[row, 0] += f  # KPKA: K' = K + diag(f) on the measured state
-        self._x = (x + (K @ y)).tolist()
+        self._s = (x + (K @ y)).tolist()
         self._P = _joseph(P, K, H, np.array([[r]])).tolist()
         return res
 
@@ -436,17 +446,17 @@ class IkfDistanceRule:
         return self.distance
 
 
-class EkfCore:
+class EkfCore(_DistanceSpeedCore):
     """Closed-loop EKF.  Nominal [d, v, b, s]; error state [dd, dv, db, ds] reset after each update.
 
-    Nominal and covariance in python floats (``_nom``, ``_P``); ``nom`` / ``P`` are numpy views."""
+    ``nom`` / ``P`` are numpy views of ``_s`` and ``_P``."""
 
     kind = "ekf"
 
     def __init__(self, noise: Any, params: Any) -> None:
         self.noise = noise
         self.params = params
-        self._nom = [0.0, 0.0, 0.0, 0.0]  # d, v, b, s
+        self._s = [0.0, 0.0, 0.0, 0.0]  # d, v, b, s
         self._P = np.diag([1.0, 1.0, noise.accel_bias_var(), params.scale_factor_std**2 + 1e-12]).tolist()
         self.a = 0.0
         self.t = 0.0
@@ -456,47 +466,17 @@ class EkfCore:
 
     @property
     def nom(self) -> np.ndarray:
-        return np.array(self._nom)
+        return np.array(self._s)
 
     @nom.setter
     def nom(self, v: np.ndarray) -> None:
-        self._nom = [float(e) for e in np.asarray(v, float).ravel()]
-
-    @property
-    def P(self) -> np.ndarray:
-        return np.array(self._P)
-
-    @P.setter
-    def P(self, v: np.ndarray) -> None:
-        self._P = np.asarray(v, float).tolist()
+        self._set_state(v)
 
     def init(self, v: float, v_std: float, b: float) -> None:
-        self._nom = [0.0, float(v), float(b), 0.0]
+        self._s = [0.0, float(v), float(b), 0.0]
         self._P = np.diag([0.01, v_std**2, self.noise.accel_bias_var(),
                            self.params.scale_factor_std**2 + 1e-12]).tolist()
 
-    def reset_speed(self, v: float, v_std: float) -> None:
-        self._nom[1] = float(v)
-        P = self._P
-        for i in range(len(P)):
-            P[1][i] = P[i][1] = 0.0
-        P[1][1] = v_std**2
-
-    @property
-    def speed(self) -> float:
-        return self._nom[1]
-
-    @property
-    def speed_var(self) -> float:
-        return self._P[1][1]
-
-    @property
-    def distance(self) -> float:
-        return self._nom[0]
-
-    @property
-    def bias(self) -> float:
-        return self._nom[2]
 
     def _noise_terms(self, dt: float) -> tuple[float, float, float]:
         """(accel variance of the step mean, bias and scale-factor variance per step), cached per dt."""
@@ -509,10 +489,10 @@ class EkfCore:
 
     def predict(self, t: float, dt: float, f: float) -> None:
         self.t = t
-        d, v, b, s = self._nom
+        d, v, b, s = self._s
         a = (f - b) / (1.0 + s)
         self.a = a
-        self._nom = [d + v * dt + 0.5 * a * dt * dt, v + a * dt, b, s]
+        self._s = [d + v * dt + 0.5 * a * dt * dt, v + a * dt, b, s]
         k = dt / (1.0 + s)
         P = _propagate4(self._P, dt, -0.5 * dt * k, -0.5 * dt * k * a, -k, -k * a)
         qa, qb, qs = self._noise_terms(dt)
@@ -535,7 +515,7 @@ class EkfCore:
         pass
 
     def update_speed(self, z: float, r_nom: float, kind: str, gate: float) -> UpdateResult:
-        nom, P = np.array(self._nom), np.array(self._P)  # updates are rare (<= 5 Hz): numpy here
+        nom, P = np.array(self._s), np.array(self._P)  # updates are rare (<= 5 Hz): numpy here
         H = np.array([[0.0, 1.0, 0.0, 0.0]])
         y = np.array([z - nom[1]])
         hph = float(P[1, 1])
@@ -546,7 +526,7 @@ class EkfCore:
             return res
         K = (P @ H.T) / (hph + r)
         dx = (K @ y).ravel()
-        self._nom = (nom + dx).tolist()  # closed loop: feed back, error state is zero again
+        self._s = (nom + dx).tolist()  # closed loop: feed back, error state is zero again
         self._P = _joseph(P, K, H, np.array([[r]])).tolist()
         return res
 
@@ -554,7 +534,7 @@ class EkfCore:
         return UpdateResult("gnss.distance", False, 0.0)
 
     def extra(self) -> dict[str, float]:
-        return {"accel_scale_factor": self._nom[3], "accel_scale_factor_std": math.sqrt(self._P[3][3])}
+        return {"accel_scale_factor": self._s[3], "accel_scale_factor_std": math.sqrt(self._P[3][3])}
 
 
 class AekfCore(EkfCore):
