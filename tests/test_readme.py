@@ -27,14 +27,7 @@ def test_quick_start_is_two_commands_demo_and_tests() -> None:
 def test_ci_runs_the_readme_test_command() -> None:
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
     test_cmd = _quick_start_commands()[1]
-    # the README's setup-and-test command, step by step, appears in .ci/run in order
-    steps = [s.strip() for s in test_cmd.split("&&")]
-    pos = 0
-    for step in steps:
-        step = step.replace(". .venv/bin/activate", ". .venv/bin/activate")
-        found = ci.find(step, pos)
-        assert found >= 0, f".ci/run lacks the README step {step!r} (in order)"
-        pos = found + len(step)
+    assert test_cmd in ci.splitlines(), ".ci/run must run the README's test command verbatim"
 
 
 def test_config_reference_is_current() -> None:
