@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import logging
 import math
 from collections.abc import Callable
@@ -31,9 +30,8 @@ from typing import Any
 
 from navd import config as navd_config
 from navd.errors import UsageError
-from navd.location import location_from_fix, write_location
-from navd.recorder import McapRecorder
-from navd.samples import GnssFix, ImuSample, ReferencePose, WheelSpeed, t_to_ns
+from navd.importers.writer import write_streams
+from navd.samples import GnssFix, ImuSample, ReferencePose, WheelSpeed
 from navd.schema import ValidationError, validate
 
 log = logging.getLogger(__name__)
@@ -259,8 +257,6 @@ def import_csv(
         if s.seq != i:
             imu_sorted[i] = ImuSample(t=s.t, accel_mps2=s.accel_mps2, gyro_radps=s.gyro_radps, mag_ut=s.mag_ut, seq=i)
 
-    records = [(t_to_ns(m.t), k, topic, m) for k, (topic, msgs) in enumerate(streams) for m in msgs]
-    records.sort(key=lambda r: (r[0], r[1]))
     options = {
         "format": "csv",
         "dir": d.name,
@@ -268,27 +264,5 @@ def import_csv(
         "skipped_rows": skipped,
         "time_base": "t = t_s of the CSV files; log_time = t in ns",
     }
-    rec = McapRecorder(
-        out,
-        config=cfg,
-        metadata={"navd": {"source": f"neutral CSV folder {d.name}", "import_options": json.dumps(options, sort_keys=True)}},
-        compression=compression,
-        chunk_size=1024 * 1024,
-        flush_interval_s=None,
-    )
-    counts: dict[str, int] = {}
-    try:
-        for t_ns, _, topic, msg in records:
-            n = counts.get(topic, 0)
-            rec.write(topic, msg, t_ns, n)
-            counts[topic] = n + 1
-            if topic == "/gnss/fix":
-                k = counts.get("/gnss/location", 0)
-                if write_location(rec, "/gnss/location", location_from_fix(msg), t_ns, k):
-                    counts["/gnss/location"] = k + 1
-    except BaseException:
-        rec.abort()
-        raise
-    path = rec.close()
-    log.info("wrote %s: %s", path, ", ".join(f"{k} {v}" for k, v in counts.items()))
+    path, counts = write_streams(out, cfg, f"neutral CSV folder {d.name}", options, compression, streams)
     return CsvImportResult(path=path, counts=counts, skipped=skipped)

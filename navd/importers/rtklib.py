@@ -37,7 +37,6 @@ degraded like a plain receiver, see :class:`Degradation`; or the RTK solution it
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import struct
@@ -49,9 +48,8 @@ import numpy as np
 
 from navd import config as navd_config
 from navd.errors import UsageError
-from navd.location import location_from_fix, write_location
-from navd.recorder import McapRecorder
-from navd.samples import GnssFix, ImuSample, ReferencePose, t_to_ns
+from navd.importers.writer import write_streams
+from navd.samples import GnssFix, ImuSample, ReferencePose
 
 log = logging.getLogger(__name__)
 
@@ -670,41 +668,8 @@ def import_rtklib(
     }
     if gnss_mode == "degraded":
         options["degradation"] = asdict(d)
-    records: list[tuple[int, int, str, Any]] = []
-    for r in refs:
-        records.append((t_to_ns(r.t), 0, "/reference", r))
-    for f in fixes:
-        records.append((t_to_ns(f.t), 1, "/gnss/fix", f))
-    for s in imus:
-        records.append((t_to_ns(s.t), 2, "/imu", s))
-    records.sort(key=lambda x: (x[0], x[1]))
-
-    counts: dict[str, int] = {}
-    rec = McapRecorder(
-        out,
-        config=cfg,
-        metadata={"navd": {"source": source, "import_options": json.dumps(options, sort_keys=True)}},
-        compression=compression,
-        chunk_size=1024 * 1024,
-        flush_interval_s=None,
-    )
-    try:
-        for t_ns, _, topic, msg in records:
-            seq = counts.get(topic, 0)
-            rec.write(topic, msg, t_ns, seq)
-            counts[topic] = seq + 1
-            if topic == "/gnss/fix":
-                n = counts.get("/gnss/location", 0)
-                if write_location(rec, "/gnss/location", location_from_fix(msg), t_ns, n):
-                    counts["/gnss/location"] = n + 1
-    except BaseException:
-        rec.abort()
-        raise
-    path = rec.close()
-    log.info(
-        "wrote %s: %s",
-        path,
-        ", ".join(f"{k} {v}" for k, v in counts.items()),
+    path, counts = write_streams(
+        out, cfg, source, options, compression, [("/reference", refs), ("/gnss/fix", fixes), ("/imu", imus)]
     )
     return ImportResult(path=path, counts=counts, options=options)
 

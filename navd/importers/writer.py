@@ -1,0 +1,56 @@
+"""Writing an imported dataset: samples of several topics merged into one time-ordered MCAP."""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from navd.config import Config
+from navd.location import location_from_fix, write_location
+from navd.recorder import McapRecorder
+from navd.samples import t_to_ns
+
+log = logging.getLogger(__name__)
+
+
+def write_streams(
+    out: str | Path,
+    cfg: Config,
+    source: str,
+    options: dict[str, Any],
+    compression: str,
+    streams: Sequence[tuple[str, Sequence[Any]]],
+) -> tuple[Path, dict[str, int]]:
+    """Write ``(topic, messages)`` streams in time order (ties: stream order) with per-topic sequence
+    numbers, plus ``/gnss/location`` for every ``/gnss/fix``; log_time = ``t`` in ns.
+
+    Returns the finished file and the message count per topic; on any error the ``.part`` is left."""
+    records = [(t_to_ns(m.t), k, topic, m) for k, (topic, msgs) in enumerate(streams) for m in msgs]
+    records.sort(key=lambda r: (r[0], r[1]))
+    rec = McapRecorder(
+        out,
+        config=cfg,
+        metadata={"navd": {"source": source, "import_options": json.dumps(options, sort_keys=True)}},
+        compression=compression,
+        chunk_size=1024 * 1024,
+        flush_interval_s=None,
+    )
+    counts: dict[str, int] = {}
+    try:
+        for t_ns, _, topic, msg in records:
+            seq = counts.get(topic, 0)
+            rec.write(topic, msg, t_ns, seq)
+            counts[topic] = seq + 1
+            if topic == "/gnss/fix":
+                n = counts.get("/gnss/location", 0)
+                if write_location(rec, "/gnss/location", location_from_fix(msg), t_ns, n):
+                    counts["/gnss/location"] = n + 1
+    except BaseException:
+        rec.abort()
+        raise
+    path = rec.close()
+    log.info("wrote %s: %s", path, ", ".join(f"{k} {v}" for k, v in counts.items()))
+    return path, counts
