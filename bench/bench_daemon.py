@@ -81,10 +81,10 @@ def main() -> int:
 
     import zenoh
 
-    from drivers import nmea_emulator
-    from firmware_interface import emulator
+    from emulators import motionnode as emulator
+    from emulators import nmea as nmea_emulator
     from navd.data import bundled_drive_path
-    from navd.recording import open_recording
+    from navd.recording.reader import open_recording
 
     drive = bundled_drive_path()
     stored = open_recording(drive).config_dict() or {}

@@ -13,8 +13,8 @@ import argparse
 import time
 
 from drivers.motionnode import MotionNodeDecoder
+from emulators.motionnode import Emulator, Faults
 from firmware_interface import legacy, sdk
-from firmware_interface.emulator import Emulator, Faults
 from firmware_interface.sdk_stream import SdkStreamDecoder
 
 

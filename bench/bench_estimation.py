@@ -30,12 +30,12 @@ from typing import Any
 import numpy as np
 
 from navd.config import Config
-from navd.engine import Engine
 from navd.estimation.base import FilterSetup
+from navd.estimation.engine.engine import Engine
+from navd.estimation.filters.planar_ukf import BG, PSI, VX, VY, UkfFilter
 from navd.estimation.geo import LocalFrame
 from navd.estimation.noise import ImuNoise
-from navd.estimation.ukf import BG, PSI, VX, VY, UkfFilter
-from navd.samples import Event, ImuSample, NavState
+from navd.model.samples import Event, ImuSample, NavState
 
 
 def _ukf_pair(steps: int = 3000) -> dict[str, Any]:
@@ -113,7 +113,7 @@ def _ukf_pair(steps: int = 3000) -> dict[str, Any]:
 
 def _drive() -> tuple[Config, list[Any], list[Any]]:
     from navd.data import bundled_drive_path
-    from navd.recording import open_recording
+    from navd.recording.reader import open_recording
 
     rec = open_recording(bundled_drive_path())
     stored = rec.config()

@@ -13,7 +13,7 @@ import argparse
 import math
 
 from drivers.motionnode import MotionNodeDecoder
-from firmware_interface.emulator import Emulator, Faults
+from emulators.motionnode import Emulator, Faults
 
 SIGMA = [0.01, 0.0095, 0.01, *(math.radians(n / 60 * 10) for n in (1.94, 2.71, 2.16)), 0.2, 0.2, 0.2]
 

@@ -26,16 +26,16 @@ from navd.config import from_dict
 from navd.data import bundled_drive_path
 from navd.estimation.alignment import mounting_matrix
 from navd.estimation.base import FilterSetup, ImuStep
+from navd.estimation.filters.ins.filter import InsFilter
+from navd.estimation.filters.ins.mechanization import Nominal, mechanise
+from navd.estimation.filters.ins.params import params_from_config
+from navd.estimation.filters.ins.rotations import euler_to_quat
+from navd.estimation.filters.ins.runner import InsRunner
+from navd.estimation.filters.ins.ukf import InsUkfFilter
 from navd.estimation.geo import LocalFrame
-from navd.estimation.ins.filter import InsFilter
-from navd.estimation.ins.mechanization import Nominal, mechanise
-from navd.estimation.ins.params import params_from_config
-from navd.estimation.ins.rotations import euler_to_quat
-from navd.estimation.ins.runner import InsRunner
-from navd.estimation.ins.ukf import InsUkfFilter
 from navd.estimation.noise import ImuNoise
-from navd.recording import open_recording
-from navd.samples import GnssFix, ImuSample
+from navd.model.samples import GnssFix, ImuSample
+from navd.recording.reader import open_recording
 
 
 def main(argv: list[str] | None = None) -> int:

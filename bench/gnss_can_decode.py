@@ -10,7 +10,7 @@ from pathlib import Path
 
 from drivers.can_odometry import CanOdometryDecoder, WheelSpec, WheelSpeedDecoder, load_dbc
 from drivers.nmea import NmeaDecoder
-from drivers.nmea_emulator import epochs_from_fixes, fixes_from_recording
+from emulators.nmea import epochs_from_fixes, fixes_from_recording
 from navd.importers.can_log import comma_frames
 
 ROOT = Path(__file__).resolve().parent.parent

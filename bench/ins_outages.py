@@ -1,9 +1,9 @@
 """GPS-outage study of the ``ins`` filter on a recording (KF-GINS method), standalone.
 
-Runs :class:`navd.estimation.ins.runner.InsRunner` (no Engine) over the
+Runs :class:`navd.estimation.filters.ins.runner.InsRunner` (no Engine) over the
 recording's /imu, /gnss/fix (and /odometry/wheel), masks GNSS in outages of
 10, 30 and 60 s placed like the KF-GINS paper (every 180 s after convergence,
-shifted by 0/60/120 s: navd.outages.plan), each outage scored alone (the main
+shifted by 0/60/120 s: navd.study.outages.plan), each outage scored alone (the main
 run is deep-copied just before the outage starts), against /reference (RTK
 fixed, quality 1) with navd.analysis.metrics.
 
@@ -22,15 +22,15 @@ from pathlib import Path
 
 import numpy as np
 
-from navd import outages as plan_mod
 from navd.analysis.metrics import EnuOrigin, Track, score_window, summarize
 from navd.config import from_dict
 from navd.data import bundled_drive_path
 from navd.estimation.alignment import mounting_matrix
-from navd.estimation.ins.params import params_from_config
-from navd.estimation.ins.runner import InsRunner, Output
-from navd.recording import open_recording
-from navd.samples import GnssFix, ImuSample, ReferencePose, WheelSpeed
+from navd.estimation.filters.ins.params import params_from_config
+from navd.estimation.filters.ins.runner import InsRunner, Output
+from navd.model.samples import GnssFix, ImuSample, ReferencePose, WheelSpeed
+from navd.recording.reader import open_recording
+from navd.study import outages as plan_mod
 
 
 def load(path: Path) -> tuple[list, list[ReferencePose], object]:

@@ -10,9 +10,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from navd.recorder import McapRecorder
-from navd.recording import open_recording
-from navd.samples import ImuSample, t_to_ns
+from navd.model.samples import ImuSample, t_to_ns
+from navd.recording.reader import open_recording
+from navd.recording.writer import McapRecorder
 
 N = 20_000
 

@@ -22,7 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from navd.samples import GnssFix, ImuSample, WheelSpeed
+from navd.model.samples import GnssFix, ImuSample, WheelSpeed
 
 
 @dataclass(frozen=True, slots=True)

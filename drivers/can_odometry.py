@@ -3,11 +3,11 @@
 Layers, as every driver (drivers/base.py):
 
 * :func:`load_dbc` loads the DBC or raises :class:`DbcError` naming the file and line;
-* :class:`WheelSpeedDecoder` turns one frame into a :class:`~navd.samples.WheelSpeed`
+* :class:`WheelSpeedDecoder` turns one frame into a :class:`~navd.model.samples.WheelSpeed`
   (per-wheel m/s in the configured order + vehicle speed);
 * :class:`CanOdometryDecoder` is the pure stream decoder over the raw record encoding below
   (live and replay run the same code);
-* :class:`CanOdometryDriver` reads a python-can bus, emits ``RawChunk("/raw/can")`` and
+* :class:`CanOdometryDriver` reads a python-can bus, emits ``RawChunk(topics.RAW_CAN)`` and
   WheelSpeed samples; bus errors, error frames and a silent bus go to counters and state,
   never to an exception; the bus is reopened with backoff after an error.
 
@@ -37,11 +37,12 @@ from typing import Any
 
 from drivers.base import Emit, RawChunk, host_time_s
 from navd.config import ConfigError
-from navd.samples import WheelSpeed, t_to_ns
+from navd.model import topics
+from navd.model.samples import WheelSpeed, t_to_ns
 
 log = logging.getLogger(__name__)
 
-RAW_TOPIC = "/raw/can"
+RAW_TOPIC = topics.RAW_CAN
 HEADER = struct.Struct("<dIBBBB")
 F_EXTENDED, F_REMOTE, F_ERROR, F_FD, F_BRS, F_ESI = 1, 2, 4, 8, 16, 32
 UNIT_TO_MPS = {"km/h": 1 / 3.6, "m/s": 1.0, "mph": 0.44704}

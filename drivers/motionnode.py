@@ -2,7 +2,7 @@
 
 :class:`MotionNodeDecoder` (the :class:`drivers.base.StreamDecoder`, used the
 same way live and in replay) turns bytes + their host arrival time into
-:class:`navd.samples.ImuSample`:
+:class:`navd.model.samples.ImuSample`:
 
 1. framing: :mod:`firmware_interface.sdk_stream` or :mod:`firmware_interface.legacy`;
 2. sample index: frames counted, plus the frames lost in each dropped region
@@ -43,20 +43,21 @@ from firmware_interface import legacy, sdk
 from firmware_interface.clock import ClockUnwrapper
 from firmware_interface.commands import configure_lua, console_chunk, decode_console_reply
 from firmware_interface.sdk_stream import Dropped, SdkStreamDecoder
-from firmware_interface.units import raw_to_sensor, sensor_to_si
-from navd.samples import ImuSample, t_to_ns
+from firmware_interface.units import STANDARD_GRAVITY_MPS2, raw_to_sensor, sensor_to_si
+from navd.model import topics
+from navd.model.samples import ImuSample, t_to_ns
 
 log = logging.getLogger(__name__)
 
 PROTOCOLS = ("sdk", "legacy-serial")
-RAW_TOPIC = "/raw/imu"
+RAW_TOPIC = topics.RAW_IMU
 
 
 @dataclass(frozen=True)
 class Plausibility:
     """Physical limits and the spike test (SI units)."""
 
-    accel_max_mps2: float = 8 * 1.6 * 9.80665  # range +/-8 g, with margin above saturation
+    accel_max_mps2: float = 8 * 1.6 * STANDARD_GRAVITY_MPS2  # range +/-8 g, with margin above saturation
     gyro_max_radps: float = math.radians(2000.0)
     mag_max_ut: float = 1000.0
     spike_k: float = 5.0  # outlier when |x - median(neighbours)| > k * running scale + floor
@@ -432,7 +433,7 @@ class MotionNodeDriver:
         self.backoff_initial_s = backoff_initial_s
         self.backoff_max_s = backoff_max_s
         self.exclusive = exclusive
-        pl = plausibility or Plausibility(accel_max_mps2=accel_range_g * 1.6 * 9.80665,
+        pl = plausibility or Plausibility(accel_max_mps2=accel_range_g * 1.6 * STANDARD_GRAVITY_MPS2,
                                           spike=spike_test_enabled("auto", url))
         self.channels = ["a", "m", "g", "timestamp"]
         self.decoder = MotionNodeDecoder(
@@ -634,7 +635,7 @@ def from_config(config: Any) -> MotionNodeDriver:
         gap_threshold_s=getattr(imu, "gap_threshold_s", 0.25),
         legacy_inferred_channels=getattr(imu, "legacy_inferred_channels", False),
         plausibility=Plausibility(
-            accel_max_mps2=getattr(imu, "accel_range_g", 8) * 1.6 * 9.80665,
+            accel_max_mps2=getattr(imu, "accel_range_g", 8) * 1.6 * STANDARD_GRAVITY_MPS2,
             repair=getattr(imu, "repair_outliers", True),
             spike=spike_test_enabled(getattr(imu, "spike_test", "auto"), imu.url),
         ),

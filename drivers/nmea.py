@@ -1,6 +1,6 @@
 """NMEA 0183 GNSS: a pure stream decoder and the async serial driver.
 
-:class:`NmeaDecoder` turns receiver bytes into one :class:`~navd.samples.GnssFix`
+:class:`NmeaDecoder` turns receiver bytes into one :class:`~navd.model.samples.GnssFix`
 per epoch (all sentences that share one UTC time of day).  It frames lines
 itself (CR, LF or CRLF), drops overlong lines, requires a checksum unless told
 otherwise, parses with ``pynmea2.parse(check=True)`` and reads the fields from
@@ -14,7 +14,7 @@ an empty latitude).  Every sentence lands in exactly one counter, so
 
 :class:`NmeaDriver` reads a pyserial URL (``/dev/ttyACM0``, ``socket://``,
 ``rfc2217://``, ``loop://``...) with asyncio, emits every chunk as
-``RawChunk("/raw/nmea")`` and every fix, and reconnects with backoff.
+``RawChunk(topics.RAW_NMEA)`` and every fix, and reconnects with backoff.
 
 Units: degrees at the edges (lat/lon/course), m, m/s, s inside.
 """
@@ -35,13 +35,14 @@ from typing import Any
 import pynmea2
 
 from drivers.base import Emit, RawChunk, host_time_s
-from navd.samples import GnssFix, t_to_ns
+from navd.model import topics
+from navd.model.samples import GnssFix, t_to_ns
 
 log = logging.getLogger(__name__)
 
 KNOT_MPS = 1852.0 / 3600.0
 GPS_WEEK_ROLLOVER = timedelta(weeks=1024)
-RAW_TOPIC = "/raw/nmea"
+RAW_TOPIC = topics.RAW_NMEA
 
 # Sentence types that feed a fix; every other well-formed sentence is "ignored".
 FIX_TYPES = frozenset({"RMC", "GGA", "GNS", "VTG", "GSA", "GST", "ZDA", "GLL"})

@@ -18,7 +18,7 @@ from collections.abc import Callable
 from types import TracebackType
 from typing import Any
 
-from navd.samples import Diagnostics, Event, GnssFix, NavState, WheelSpeed, decode
+from navd.model.samples import Diagnostics, Event, GnssFix, NavState, WheelSpeed, decode
 
 log = logging.getLogger(__name__)
 

@@ -1,6 +1,6 @@
 """navd's configuration: one TOML file, every key with a default.
 
-Each section is a frozen dataclass below; its fields (with :func:`navd.schema.spec`
+Each section is a frozen dataclass below; its fields (with :func:`navd.model.schema.spec`
 metadata) are the documentation, the defaults and the validation at once.
 ``navd config --print-default`` renders them as the commented default file
 (shipped as ``systemd/navd.toml``).  An unknown key or a bad value raises
@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, get_args, get_origin
 
-from navd.schema import ValidationError, _parse_value, _unwrap_optional, spec
+from navd.model.schema import ValidationError, _parse_value, _unwrap_optional, spec
 
 DEFAULT_PATH = Path("/etc/navd/navd.toml")
 
@@ -559,3 +559,12 @@ def reference_markdown() -> str:
             val = _toml_value(getattr(getattr(defaults, name), f.name))
             out.append(f"| `{f.name}` | `{val}` | {_allowed(meta, hints[f.name])} | {doc} |")
     return "\n".join(out) + "\n"
+
+
+def filter_params(config: Config, name: str) -> Any:
+    """The parameter object handed to filter ``name`` in ``FilterSetup`` (built here, by the config layer).
+
+    Contract for the typed-parameter work: returns a frozen parameter object of that
+    filter; today it is still the whole Config.
+    """
+    return config

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from drivers.base import RawChunk
-from drivers.can_emulator import CanEmulator
 from drivers.can_odometry import (
     CanOdometryDecoder,
     CanOdometryDriver,
@@ -23,11 +22,12 @@ from drivers.can_odometry import (
     encode_frames,
     load_dbc,
 )
+from emulators.can import CanEmulator
 from navd import config as navd_config
 from navd.cli import main
 from navd.importers.can_log import import_can
-from navd.recording import open_recording
-from navd.samples import WheelSpeed
+from navd.model.samples import WheelSpeed
+from navd.recording.reader import open_recording
 
 D = Path(__file__).parent / "data" / "comma2k19"
 RAW = D / "b0c9d2329ad1606b_2018-08-02--08-34-47" / "40" / "processed_log" / "CAN" / "raw_can"
@@ -204,7 +204,7 @@ def test_emulator_scale_error_and_noise_are_seeded() -> None:
 
 
 def test_demo_dbc_matches_the_rav4_layout() -> None:
-    from drivers.can_emulator import DEMO_DBC
+    from emulators.can import DEMO_DBC
 
     demo = WheelSpeedDecoder(load_dbc(DEMO_DBC), WheelSpec())
     rav4 = WheelSpeedDecoder(load_dbc(DBC), WheelSpec())

@@ -13,14 +13,15 @@ import threading
 import time
 from pathlib import Path
 
-from drivers import nmea, nmea_emulator
+from drivers import nmea
 from drivers.base import host_time_s
+from emulators import nmea as nmea_emulator
 from navd.config import from_dict
-from navd.daemon import ADVANCE_TOPIC, Daemon
-from navd.recording import open_recording
-from navd.replay import replay
-from navd.samples import ImuSample
-from navd.sdnotify import Notifier
+from navd.daemon.sdnotify import Notifier
+from navd.daemon.service import ADVANCE_TOPIC, Daemon
+from navd.model.samples import ImuSample
+from navd.recording.reader import open_recording
+from navd.study.replay import replay
 
 
 def free_port() -> int:

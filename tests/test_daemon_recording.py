@@ -1,4 +1,4 @@
-"""navd.recording_manager: rotation, size cap, disk full (a real small tmpfs), .part recovery."""
+"""navd.recording.rotation: rotation, size cap, disk full (a real small tmpfs), .part recovery."""
 
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ from pathlib import Path
 import pytest
 
 from navd.config import from_dict
-from navd.recorder import McapRecorder
-from navd.recording import open_recording
-from navd.recording_manager import RecordingManager, recordings_in
-from navd.samples import ImuSample
+from navd.model.samples import ImuSample
+from navd.recording.reader import open_recording
+from navd.recording.rotation import RecordingManager, recordings_in
+from navd.recording.writer import McapRecorder
 
 
 def imu(i: int) -> ImuSample:

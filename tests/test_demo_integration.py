@@ -26,7 +26,7 @@ from typing import Any
 
 import pytest
 
-from navd.recording import open_recording
+from navd.recording.reader import open_recording
 
 pytestmark = pytest.mark.slow
 

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from navd.config import Config, from_dict
-from navd.engine import Engine
+from navd.estimation.engine.engine import Engine
 from navd.estimation.noise import ImuNoise
-from navd.estimation.sim import simulate_drive
-from navd.samples import Event, GnssFix, ImuSample, NavState, WheelSpeed, encode
+from navd.estimation.sim.drive import simulate_drive
+from navd.model.samples import Event, GnssFix, ImuSample, NavState, WheelSpeed, encode
 
 SHORT = ((10.0, 0.0, 0.0), (6.0, 1.5, 0.0), (20.0, 0.0, 0.0), (10.0, 0.0, 8.0), (15.0, 0.0, 0.0),
          (6.0, -1.5, 0.0), (6.0, 0.0, 0.0))

@@ -10,10 +10,10 @@ import pytest
 
 from navd.config import Config
 from navd.data import bundled_drive_path
-from navd.engine import Engine
+from navd.estimation.engine.engine import Engine
 from navd.estimation.geo import LocalFrame
-from navd.recording import open_recording
-from navd.samples import Event, ImuSample, NavState
+from navd.model.samples import Event, ImuSample, NavState
+from navd.recording.reader import open_recording
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ from navd.estimation.geo import LocalFrame
 from navd.estimation.imu_steps import ImuHistory, StepIntegrator
 from navd.estimation.measurements import GnssAdmission, check_fix
 from navd.estimation.noise import ImuNoise
-from navd.samples import GnssFix
+from navd.model.samples import GnssFix
 
 G = 9.80665
 

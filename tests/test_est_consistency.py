@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from navd.config import Config
-from navd.engine import Engine
+from navd.estimation.engine.engine import Engine
 from navd.estimation.noise import ImuNoise
-from navd.estimation.sim import simulate_drive
-from navd.samples import NavState
+from navd.estimation.sim.drive import simulate_drive
+from navd.model.samples import NavState
 
 # chi-square 95 % quantiles for 1 and 2 degrees of freedom
 CHI2_95 = {1: 3.841458820694124, 2: 5.991464547107979}

@@ -10,17 +10,17 @@ import pytest
 
 from navd.config import Config
 from navd.estimation.base import FilterSetup, create_filter, filter_names, gate_test, register_filter
-from navd.estimation.geo import LocalFrame
-from navd.estimation.noise import ImuNoise
-from navd.estimation.pf import ParticleCore, systematic_resample
-from navd.estimation.planar import (
+from navd.estimation.filters.pf import ParticleCore, systematic_resample
+from navd.estimation.filters.planar import (
     AccelChangeDetector,
     IkfDistanceRule,
     KpkaCore,
     LkfCore,
     kpka_gain,
 )
-from navd.estimation.ukf import UnscentedCore
+from navd.estimation.filters.planar_ukf import UnscentedCore
+from navd.estimation.geo import LocalFrame
+from navd.estimation.noise import ImuNoise
 
 PARAMS = Config().lkf
 

@@ -36,7 +36,7 @@ def test_estimation_modules_import_nothing_impure() -> None:
                 root = n.split(".")[0]
                 if root in FORBIDDEN:
                     bad.append(f"{path.name}: import {n}")
-                if n.startswith("navd.") and not n.startswith("navd.estimation") and n != "navd.samples":
+                if n.startswith("navd.") and not n.startswith("navd.estimation") and n != "navd.model.samples":
                     bad.append(f"{path.name}: import {n} (outside the estimation library)")
             if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in FORBIDDEN_CALLS:
                 bad.append(f"{path.name}:{node.lineno}: call {node.func.id}()")

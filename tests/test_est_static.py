@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from navd.config import Config, from_dict
-from navd.engine import Engine
+from navd.estimation.engine.engine import Engine
 from navd.estimation.noise import ImuNoise
-from navd.estimation.sim import simulate_drive
-from navd.samples import Event, ImuSample, NavState
+from navd.estimation.sim.drive import simulate_drive
+from navd.model.samples import Event, ImuSample, NavState
 
 
 def _static_states(cfg: Config, samples: list[object], name: str) -> tuple[list[NavState], list[Event]]:

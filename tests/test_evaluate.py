@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from navd import config as cfg
-from navd import evaluate
 from navd.cli import main
-from navd.engine_loader import DeadReckoningPlaceholder
+from navd.estimation.engine.loader import DeadReckoningPlaceholder
 from navd.estimation.geo import LocalFrame
-from navd.outages import Outage
-from navd.recorder import McapRecorder
-from navd.samples import GnssFix, ImuSample, ReferencePose, t_to_ns
+from navd.model.samples import GnssFix, ImuSample, ReferencePose, t_to_ns
+from navd.recording.writer import McapRecorder
+from navd.study import evaluate
+from navd.study.outages import Outage
 
 T0 = 1000.0  # the navd timeline of the synthetic drive does not start at 0
 G = 9.80665
@@ -145,7 +145,7 @@ def test_study_with_an_engine_scores_outage_and_gnss_windows(circle: Path) -> No
 
 
 def _real_engine(config: cfg.Config, name: str) -> object:
-    from navd.engine import Engine
+    from navd.estimation.engine.engine import Engine
 
     return Engine(config, name)
 
@@ -153,7 +153,7 @@ def _real_engine(config: cfg.Config, name: str) -> object:
 @pytest.mark.parametrize("factory", [_placeholder, _real_engine], ids=["placeholder", "engine-ekf"])
 def test_forked_outage_equals_a_fresh_run_with_only_that_outage(circle: Path, factory: evaluate.EngineFactory) -> None:
     if factory is _real_engine:
-        pytest.importorskip("navd.engine")
+        pytest.importorskip("navd.estimation.engine.engine")
     inp = evaluate.load_inputs(circle)
     o = Outage(T0 + 60.0, T0 + 75.0, "custom")
     forked = evaluate.run_filter("ekf", inp, [o, Outage(T0 + 100.0, T0 + 105.0, "custom")], engine_factory=factory)
@@ -172,7 +172,7 @@ def test_forked_outage_equals_a_fresh_run_with_only_that_outage(circle: Path, fa
 
 
 def test_results_do_not_depend_on_the_number_of_processes(circle: Path) -> None:
-    pytest.importorskip("navd.engine")
+    pytest.importorskip("navd.estimation.engine.engine")
     inp = evaluate.load_inputs(circle)
     windows = [Outage(T0 + 60.0, T0 + 75.0, "custom"), Outage(T0 + 100.0, T0 + 115.0, "custom")]
     one = evaluate.to_json(evaluate.run_study(inp, ["baseline", "ekf"], windows, [15.0], jobs=1))
@@ -189,7 +189,7 @@ def test_results_do_not_depend_on_the_number_of_processes(circle: Path) -> None:
 
 
 def test_cli_evaluate_json_and_report(circle: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    pytest.importorskip("navd.engine")
+    pytest.importorskip("navd.estimation.engine.engine")
     rc = main(["evaluate", str(circle), "--filters", "baseline", "--outage-length", "15",
                "--outage-starts", "60,100", "--json", "--report", str(tmp_path / "rep"), "--jobs", "1"])
     out = capsys.readouterr().out
@@ -214,7 +214,7 @@ def test_cli_dry_run_prints_the_plan(circle: Path, capsys: pytest.CaptureFixture
 
 
 def test_cli_config_overrides_the_stored_one(circle: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    pytest.importorskip("navd.engine")
+    pytest.importorskip("navd.estimation.engine.engine")
     toml = tmp_path / "navd.toml"
     toml.write_text("[engine]\nrate_hz = 25.0\nseed = 9\n")
     args = ["evaluate", str(circle), "--filters", "baseline", "--outage-length", "10", "--outage-starts", "60", "--json"]
@@ -263,7 +263,7 @@ THRESHOLDS = {  # vel_rmse_kmh, pos_max_m_rms
 
 @pytest.mark.slow
 def test_regression_bundled_drive_filters_beat_the_baseline(capsys: pytest.CaptureFixture[str]) -> None:
-    pytest.importorskip("navd.engine")
+    pytest.importorskip("navd.estimation.engine.engine")
     from navd.data import bundled_drive_path
 
     rc = main(["evaluate", str(bundled_drive_path()), "--filters", "baseline,ukf,aekf", "--outage-length", "10", "30",

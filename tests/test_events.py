@@ -13,8 +13,8 @@ from navd.analysis.events import EventDetector, detect
 from navd.cli import main
 from navd.config import Config
 from navd.data import bundled_drive_path
-from navd.recorder import McapRecorder
-from navd.samples import Event, GnssFix, ImuSample, t_to_ns
+from navd.model.samples import Event, GnssFix, ImuSample, t_to_ns
+from navd.recording.writer import McapRecorder
 
 G = 9.80665
 T0 = 1000.0  # navd timeline offset of the constructed drive
@@ -165,7 +165,7 @@ def test_events_cli_on_a_recording(tmp_path: Path, capsys: pytest.CaptureFixture
 
 def test_bundled_drive_start() -> None:
     """The real drive's first 60 s: engine idling (no engine events), a drive-off with a shift."""
-    from navd.recording import open_recording
+    from navd.recording.reader import open_recording
 
     rec = open_recording(bundled_drive_path())
     t_first = next(iter(rec.messages(topics=["/imu"]))).value.t

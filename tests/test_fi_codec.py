@@ -6,10 +6,10 @@ import math
 
 import pytest
 
+from emulators.imu_sources import StaticSource
+from emulators.motionnode import Emulator, Faults
 from firmware_interface import commands, sdk, units
 from firmware_interface.clock import ClockUnwrapper, SequenceTracker
-from firmware_interface.emulator import Emulator, Faults
-from firmware_interface.sources import StaticSource
 
 
 def test_sensor_units_to_si_and_back() -> None:

@@ -1,11 +1,11 @@
-"""navd.hub: bounded fan-out, drops counted, sequence order, a slow consumer never blocks."""
+"""navd.daemon.hub: bounded fan-out, drops counted, sequence order, a slow consumer never blocks."""
 
 from __future__ import annotations
 
 import asyncio
 import threading
 
-from navd.hub import Hub, Subscription, ThreadSubscription
+from navd.daemon.hub import Hub, Subscription, ThreadSubscription
 
 
 def test_sequence_numbers_are_global_and_increasing() -> None:

@@ -8,10 +8,10 @@ from pathlib import Path
 import pytest
 
 from navd.cli import main
-from navd.errors import UsageError
 from navd.importers.csv_dataset import import_csv
-from navd.recording import open_recording
-from navd.samples import GnssFix, ImuSample, ReferencePose, WheelSpeed
+from navd.model.errors import UsageError
+from navd.model.samples import GnssFix, ImuSample, ReferencePose, WheelSpeed
+from navd.recording.reader import open_recording
 
 IMU = """t_s,accel_x_mps2,accel_y_mps2,accel_z_mps2,gyro_x_radps,gyro_y_radps,gyro_z_radps,mag_x_ut,mag_y_ut,mag_z_ut,comment
 10.00,0.1,0.2,9.8,0.01,0.02,0.03,20,0,-40,a

@@ -25,8 +25,8 @@ import pytest
 from navd.cli import main
 from navd.data import bundled_drive_path, bundled_drive_source_dir
 from navd.importers import rtklib
-from navd.recording import Recording, open_recording
-from navd.samples import GnssFix, ImuSample, ReferencePose
+from navd.model.samples import GnssFix, ImuSample, ReferencePose
+from navd.recording.reader import Recording, open_recording
 
 SRC = bundled_drive_source_dir()
 IMU = SRC / "imu_1934.csv"

@@ -9,8 +9,8 @@ import pytest
 
 from navd.cli import main
 from navd.data import bundled_drive_path
-from navd.recorder import McapRecorder, part_path
-from navd.samples import ImuSample, t_to_ns
+from navd.model.samples import ImuSample, t_to_ns
+from navd.recording.writer import McapRecorder, part_path
 
 
 def test_info_json_on_bundled_drive(capsys: pytest.CaptureFixture[str]) -> None:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from navd.estimation.ins.sim import SimConfig, run_filter, sim_params, simulate
+from navd.estimation.sim.ins_sim import SimConfig, run_filter, sim_params, simulate
 
 N_RUNS = 20
 SKIP_S = 1.0  # the first second (P0 only) is not scored

@@ -19,10 +19,10 @@ from navd.analysis.metrics import EnuOrigin
 from navd.config import from_dict
 from navd.data import bundled_drive_path
 from navd.estimation.alignment import mounting_matrix
-from navd.estimation.ins.params import params_from_config
-from navd.estimation.ins.runner import InsRunner
-from navd.recording import open_recording
-from navd.samples import GnssFix, ImuSample, ReferencePose
+from navd.estimation.filters.ins.params import params_from_config
+from navd.estimation.filters.ins.runner import InsRunner
+from navd.model.samples import GnssFix, ImuSample, ReferencePose
+from navd.recording.reader import open_recording
 
 T_END_S = 215.0
 OUTAGE_S = (150.0, 180.0)

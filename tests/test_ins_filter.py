@@ -9,10 +9,10 @@ import pytest
 
 from navd.config import Config
 from navd.estimation.base import FilterSetup, GnssMeasurement, ImuStep, InitialState, create_filter
+from navd.estimation.filters.ins import InsFilter, InsUkfFilter
 from navd.estimation.geo import LocalFrame
-from navd.estimation.ins import InsFilter, InsUkfFilter
-from navd.estimation.ins.sim import SimConfig, run_filter, sim_params, simulate
 from navd.estimation.noise import ImuNoise
+from navd.estimation.sim.ins_sim import SimConfig, run_filter, sim_params, simulate
 
 DEG = math.pi / 180
 ORIGIN = LocalFrame(40.0, -105.0, 1600.0)
@@ -131,7 +131,7 @@ def test_mounting_misalignment_is_estimated() -> None:
     cfg = SimConfig(duration_s=150.0, imu_rate_hz=25.0, mount_pitch_yaw_rad=(2.0 * DEG, -1.5 * DEG), lever_arm_m=(0, 0, 0))
     data = simulate(cfg, 8)
     p = sim_params(cfg, mount_sigma_rad=1.0 * DEG)
-    from navd.estimation.ins import filter as filter_mod
+    from navd.estimation.filters.ins import filter as filter_mod
 
     created: list[InsFilter] = []
     real_init = filter_mod.InsFilter.__init__
@@ -177,8 +177,8 @@ def test_ukf_matches_ekf_on_the_same_drive() -> None:
 
 
 def test_magnetometer_heading_is_tilt_compensated_and_gated() -> None:
-    from navd.estimation.ins import aiding
-    from navd.estimation.ins.rotations import euler_to_dcm
+    from navd.estimation.filters.ins import aiding
+    from navd.estimation.filters.ins.rotations import euler_to_dcm
 
     flt = create_filter("ins", _setup())
     assert isinstance(flt, InsFilter)

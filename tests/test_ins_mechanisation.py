@@ -8,8 +8,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from navd.estimation.ins import earth
-from navd.estimation.ins.rotations import (
+from navd.estimation.filters.ins import earth
+from navd.estimation.filters.ins.rotations import (
     dcm_to_euler,
     euler_to_dcm,
     euler_to_quat,
@@ -17,7 +17,7 @@ from navd.estimation.ins.rotations import (
     quat_to_dcm,
     rotvec_to_quat,
 )
-from navd.estimation.ins.sim import SimConfig, run_filter, sim_params, simulate
+from navd.estimation.sim.ins_sim import SimConfig, run_filter, sim_params, simulate
 
 IDEAL = SimConfig(
     duration_s=120.0, imu_rate_hz=50.0, gyro_bias_sigma_radps=0.0, accel_bias_sigma_mps2=0.0, gyro_arw_rad_sqrts=0.0,
@@ -76,7 +76,7 @@ def test_dropping_earth_rate_is_measurable() -> None:
     cfg = replace(IDEAL, duration_s=60.0, mean_speed_mps=20.0)
     data = simulate(cfg, 5)
     p = sim_params(cfg, nhc_sigma_mps=0.0)
-    import navd.estimation.ins.mechanization as mech
+    import navd.estimation.filters.ins.mechanization as mech
 
     r_full = run_filter(data, p, 5, init_pos_m=0.0, init_vel_mps=0.0, init_level_rad=0.0, init_heading_rad=0.0)
     orig = mech.earth.omega_ie_n

@@ -7,12 +7,12 @@ import math
 import numpy as np
 
 from navd.estimation.base import FilterSetup, ImuStep
+from navd.estimation.filters.ins import earth
+from navd.estimation.filters.ins.filter import InsFilter
+from navd.estimation.filters.ins.mechanization import Nominal
+from navd.estimation.filters.ins.params import InsParams
+from navd.estimation.filters.ins.rotations import euler_to_dcm, euler_to_quat
 from navd.estimation.geo import LocalFrame
-from navd.estimation.ins import earth
-from navd.estimation.ins.filter import InsFilter
-from navd.estimation.ins.mechanization import Nominal
-from navd.estimation.ins.params import InsParams
-from navd.estimation.ins.rotations import euler_to_dcm, euler_to_quat
 from navd.estimation.noise import ImuNoise
 
 DEG = math.pi / 180

@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from navd import outages
 from navd.analysis import metrics
 from navd.analysis.metrics import EnuOrigin, Track, score_window, summarize
 from navd.estimation.base import FilterSetup, GnssMeasurement, ImuStep, InitialState, create_filter
 from navd.estimation.geo import LocalFrame
 from navd.estimation.noise import ImuNoise
+from navd.study import outages
 
 
 def circle_reference(t: np.ndarray, radius_m: float = 100.0, speed_mps: float = 10.0) -> Track:

@@ -15,9 +15,9 @@ import serial
 
 from drivers.base import RawChunk
 from drivers.motionnode import MotionNodeDecoder, MotionNodeDriver, from_config
-from firmware_interface.emulator import Emulator, Faults
+from emulators.motionnode import Emulator, Faults
 from navd.config import Config
-from navd.samples import ImuSample
+from navd.model.samples import ImuSample
 
 RATE = 100.0
 # white-noise std per sample of the generated static device at 100 Hz (thesis Tables 3.1/3.2)

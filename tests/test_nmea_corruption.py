@@ -22,8 +22,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from drivers.nmea import NmeaDecoder, NmeaOptions
-from drivers.nmea_emulator import epochs_from_fixes, fixes_from_recording
-from navd.samples import GnssFix
+from emulators.nmea import epochs_from_fixes, fixes_from_recording
+from navd.model.samples import GnssFix
 
 DATA = Path(__file__).parent / "data" / "gpsd"
 FIELDS = ("quality", "lat_deg", "lon_deg", "alt_m", "alt_msl_m", "t_utc", "tod_utc_s", "speed_mps",

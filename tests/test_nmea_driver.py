@@ -10,8 +10,8 @@ from pathlib import Path
 
 from drivers.base import RawChunk
 from drivers.nmea import NmeaDecoder, NmeaDriver
-from drivers.nmea_emulator import Emulator, Faults, fixes_from_recording
-from navd.samples import GnssFix
+from emulators.nmea import Emulator, Faults, fixes_from_recording
+from navd.model.samples import GnssFix
 
 
 def test_emulator_pty_driver_unplug_replug(tmp_path: Path) -> None:
@@ -72,7 +72,7 @@ def test_emulator_pty_driver_unplug_replug(tmp_path: Path) -> None:
 
 
 def test_emulator_cli_help() -> None:
-    out = subprocess.run([sys.executable, "-m", "drivers.nmea_emulator", "--help"], capture_output=True, text=True,
+    out = subprocess.run([sys.executable, "-m", "emulators.nmea", "--help"], capture_output=True, text=True,
                          timeout=60, cwd=Path(__file__).parent.parent)
     assert out.returncode == 0 and "--bad-checksum" in out.stdout and "pty" in out.stdout
 

@@ -19,7 +19,7 @@ from typing import Any
 import pytest
 
 from drivers.nmea import NmeaDecoder, _time_of_day
-from navd.samples import GnssFix
+from navd.model.samples import GnssFix
 
 DATA = Path(__file__).parent / "data" / "gpsd"
 LOGS = sorted(p.name for p in DATA.glob("*.log"))
@@ -215,7 +215,7 @@ def test_talkers_and_sentence_mix() -> None:
 def test_import_every_log_to_mcap(tmp_path: Path) -> None:
     """`navd import nmea` on every log: no crash, all lines kept raw, the fixes as decoded."""
     from navd.cli import main
-    from navd.recording import open_recording
+    from navd.recording.reader import open_recording
 
     for name in LOGS:
         out = tmp_path / (name + ".mcap")

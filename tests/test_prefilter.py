@@ -17,7 +17,7 @@ from navd.analysis.prefilter import (
     wavelet_denoise,
 )
 from navd.config import Config, ConfigError, PrefilterConfig, loads
-from navd.samples import ImuSample
+from navd.model.samples import ImuSample
 
 RATE = 100.0
 

@@ -1,4 +1,4 @@
-"""navd.publisher + navd.client over real Zenoh sessions on loopback."""
+"""navd.daemon.publisher + navd.client over real Zenoh sessions on loopback."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import pytest
 
 from navd.client import NavClient
 from navd.config import ConfigError, from_dict
-from navd.publisher import Publisher, zenoh_config
-from navd.samples import Diagnostics, Event, NavState, NavStd
+from navd.daemon.publisher import Publisher, zenoh_config
+from navd.model.samples import Diagnostics, Event, NavState, NavStd
 
 
 def free_port() -> int:

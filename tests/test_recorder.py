@@ -11,10 +11,16 @@ from mcap.reader import make_reader
 
 from navd import __version__
 from navd.config import Config
-from navd.location import SCHEMA_NAME, location_from_fix, location_from_state, location_schema, write_location
-from navd.recorder import McapRecorder, part_path
-from navd.recording import open_recording
-from navd.samples import Event, GnssFix, ImuSample, NavBiases, NavState, NavStd, t_to_ns
+from navd.model.location import (
+    SCHEMA_NAME,
+    location_from_fix,
+    location_from_state,
+    location_schema,
+    write_location,
+)
+from navd.model.samples import Event, GnssFix, ImuSample, NavBiases, NavState, NavStd, t_to_ns
+from navd.recording.reader import open_recording
+from navd.recording.writer import McapRecorder, part_path
 
 
 def _imu(i: int) -> ImuSample:
@@ -149,7 +155,7 @@ def test_location_fix_matches_foxglove_schema() -> None:
 
 
 def test_stored_schema_is_the_message_schema(tmp_path: Path) -> None:
-    from navd.schema import json_schema
+    from navd.model.schema import json_schema
 
     out = tmp_path / "s.mcap"
     with McapRecorder(out) as rec:
@@ -167,7 +173,7 @@ def test_stored_schema_is_the_message_schema(tmp_path: Path) -> None:
 
 
 def test_invalid_navd_message_in_a_file_is_caught_on_read(tmp_path: Path) -> None:
-    from navd.schema import ValidationError, json_schema
+    from navd.model.schema import ValidationError, json_schema
 
     out = tmp_path / "bad.mcap"
     with McapRecorder(out) as rec:

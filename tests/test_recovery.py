@@ -12,16 +12,16 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from navd.recorder import McapRecorder, part_path
-from navd.recording import open_recording, recover
-from navd.samples import ImuSample, t_to_ns
+from navd.model.samples import ImuSample, t_to_ns
+from navd.recording.reader import open_recording, recover
+from navd.recording.writer import McapRecorder, part_path
 
 # The child writes 100 Hz IMU samples as fast as it can (t = seq / 100) with a 0.25 s flush
 # interval and reports on stdout the number of messages on disk after each flush.
 CHILD = r"""
 import sys, time
-from navd.recorder import McapRecorder
-from navd.samples import ImuSample, t_to_ns
+from navd.recording.writer import McapRecorder
+from navd.model.samples import ImuSample, t_to_ns
 rec = McapRecorder(sys.argv[1], flush_interval_s=float(sys.argv[2]))
 i = 0
 flushes = rec.flushes

@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 
 from navd.data import bundled_drive_path
-from navd.recorder import McapRecorder
-from navd.recording import open_recording
-from navd.replay import Window, parse_outage, replay
+from navd.recording.reader import open_recording
+from navd.recording.writer import McapRecorder
+from navd.study.replay import Window, parse_outage, replay
 
 SLICE_S = (40.0, 75.0)  # seconds of the drive: standstill, drive-off, navigating
 

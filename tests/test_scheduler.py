@@ -1,11 +1,11 @@
-"""navd.scheduler: absolute deadlines (no drift), overruns counted and skipped."""
+"""navd.daemon.scheduler: absolute deadlines (no drift), overruns counted and skipped."""
 
 from __future__ import annotations
 
 import asyncio
 import time
 
-from navd.scheduler import PeriodicLoop
+from navd.daemon.scheduler import PeriodicLoop
 
 
 def test_rate_does_not_drift_with_work_time() -> None:

@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from navd.samples import (
+from navd.model.samples import (
     MESSAGE_TYPES,
     TOPIC_TYPES,
     Diagnostics,
@@ -33,7 +33,7 @@ from navd.samples import (
     to_dict,
     validate,
 )
-from navd.schema import ValidationError, schema_bytes, schema_name
+from navd.model.schema import ValidationError, schema_bytes, schema_name
 
 STD = NavStd(position_m=1.5, velocity_mps=0.2, heading_deg=2.0)
 EXAMPLES: dict[type, Any] = {

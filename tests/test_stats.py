@@ -13,7 +13,7 @@ from navd.analysis.inputs import load_imu, parse_columns
 from navd.analysis.stats import frame_stats, mode_value, normality, resolution, spectrum, warmup_time
 from navd.cli import main
 from navd.data import bundled_drive_path, bundled_drive_source_dir
-from navd.errors import UsageError
+from navd.model.errors import UsageError
 
 RATE = 60.0  # the thesis' static MotionNode tests
 

@@ -24,9 +24,11 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
+from navd.model.constants import STANDARD_GRAVITY_MPS2
+
 FloatArray = NDArray[np.float64]
 
-G0 = 9.80665
+G0 = STANDARD_GRAVITY_MPS2
 
 
 def normal_gravity(lat_deg: float, h_m: float = 0.0) -> float:

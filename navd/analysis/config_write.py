@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from navd import config as cfg
-from navd.errors import UsageError
+from navd.model.errors import UsageError
 
 
 def _value(v: Any) -> str:

@@ -1,6 +1,6 @@
 """Vehicle event detection from the accelerometer and GNSS (seed-brief section 9).
 
-Events (kinds of :class:`navd.samples.Event`, each with a time and a confidence 0..1):
+Events (kinds of :class:`navd.model.samples.Event`, each with a time and a confidence 0..1):
 
 * ``vehicle.engine_on`` / ``vehicle.engine_off``: the engine's vibration line (idle: a
   4-cylinder at ~850 rpm shows at ~28 Hz) appears or disappears at standstill.  Features per
@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 from scipy import signal
 
 from navd.config import Config, EventsConfig
-from navd.samples import Event, GnssFix, ImuSample
+from navd.model.samples import Event, GnssFix, ImuSample
 
 FloatArray = NDArray[np.float64]
 

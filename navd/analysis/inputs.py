@@ -24,11 +24,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from navd.errors import UsageError
+from navd.model import topics
+from navd.model.constants import STANDARD_GRAVITY_MPS2
+from navd.model.errors import UsageError
 
 log = logging.getLogger(__name__)
 
-G0 = 9.80665  # standard gravity, m/s^2 (used for the unit g)
+G0 = STANDARD_GRAVITY_MPS2  # used for the unit g
 
 CHANNELS = ("gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z", "mag_x", "mag_y", "mag_z")
 GROUPS = {"gyro": CHANNELS[0:3], "accel": CHANNELS[3:6], "mag": CHANNELS[6:9]}
@@ -271,8 +273,8 @@ def _is_number(s: str) -> bool:
         return False
 
 
-def load_mcap(path: Path, rate_hz: float | None = None, topic: str = "/imu") -> ImuLog:
-    from navd.recording import RecordingError, open_recording
+def load_mcap(path: Path, rate_hz: float | None = None, topic: str = topics.IMU) -> ImuLog:
+    from navd.recording.reader import RecordingError, open_recording
 
     try:
         rec = open_recording(path)

@@ -24,21 +24,22 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import nnls
 
+from navd.model.constants import RAD_TO_DEG
+
 FloatArray = NDArray[np.float64]
 
 TERMS = ("Q", "N", "B", "K", "R")
 _B_FACTOR = 2.0 * math.log(2.0) / math.pi
-_DEG = 180.0 / math.pi
 
 # (usual unit, factor from SI) per sensor kind and term
 UNITS: dict[str, dict[str, tuple[str, float]]] = {
     "gyro": {
-        "Q": ("deg", _DEG),
-        "N": ("deg/sqrt(h)", _DEG * 60.0),
-        "B": ("deg/h", _DEG * 3600.0),
-        "K": ("deg/h/sqrt(h)", _DEG * 3600.0 * 60.0),
-        "R": ("deg/h^2", _DEG * 3600.0**2),
-        "GM": ("deg/h", _DEG * 3600.0),
+        "Q": ("deg", RAD_TO_DEG),
+        "N": ("deg/sqrt(h)", RAD_TO_DEG * 60.0),
+        "B": ("deg/h", RAD_TO_DEG * 3600.0),
+        "K": ("deg/h/sqrt(h)", RAD_TO_DEG * 3600.0 * 60.0),
+        "R": ("deg/h^2", RAD_TO_DEG * 3600.0**2),
+        "GM": ("deg/h", RAD_TO_DEG * 3600.0),
     },
     "accel": {
         "Q": ("m/s", 1.0),

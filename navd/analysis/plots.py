@@ -8,7 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from navd.errors import UsageError
+from navd.model.constants import STANDARD_GRAVITY_MPS2
+from navd.model.errors import UsageError
 
 _TERM_STYLE = {
     "Q": ("quantisation", ":"),
@@ -18,7 +19,7 @@ _TERM_STYLE = {
     "R": ("rate ramp R", (0, (1, 2))),
     "GM": ("Gauss-Markov", (0, (3, 1, 1, 1, 1, 1))),
 }
-_SCALE = {"gyro": (180 / np.pi, "deg/s"), "accel": (1000 / 9.80665, "mg"), "mag": (1.0, "uT")}
+_SCALE = {"gyro": (180 / np.pi, "deg/s"), "accel": (1000 / STANDARD_GRAVITY_MPS2, "mg"), "mag": (1.0, "uT")}
 
 
 def _plt() -> Any:

@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 from scipy import signal
 
 from navd.config import PrefilterConfig
-from navd.samples import ImuSample
+from navd.model.samples import ImuSample
 
 FloatArray = NDArray[np.float64]
 

@@ -12,6 +12,8 @@ from collections import deque
 
 import numpy as np
 
+from navd.model.constants import STANDARD_GRAVITY_MPS2
+
 
 def rot_zyx(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
     """C = Rz(yaw) Ry(pitch) Rx(roll): maps vectors of a frame with these Euler angles
@@ -208,7 +210,7 @@ class AttitudeKF:
     """
 
     def __init__(self, gyro_density: float, r_mps2: float, q_reduction: float, gain_rule_mps: float,
-                 g: float = 9.80665) -> None:
+                 g: float = STANDARD_GRAVITY_MPS2) -> None:
         self.q = np.array([1.0, 0.0, 0.0, 0.0])
         self.P = np.eye(3) * math.radians(5.0) ** 2
         self.gyro_density = gyro_density

@@ -16,7 +16,7 @@ Frames and units
   *down* axis is the heading rate on a level road.
 * SI inside (m, m/s, m/s^2, rad, rad/s, s).
 
-Life cycle (driven by :mod:`navd.engine`, always in sensor-time order)
+Life cycle (driven by :mod:`navd.estimation.engine.engine`, always in sensor-time order)
 ------------------------------------------------------------------------
 1. ``flt = create_filter(name, setup)`` where ``setup`` is a :class:`FilterSetup`
    (rate, seed, SI noise, the full navd Config object as ``setup.config`` for
@@ -83,6 +83,7 @@ import numpy as np
 
 from navd.estimation.geo import LocalFrame
 from navd.estimation.noise import ImuNoise
+from navd.model.constants import STANDARD_GRAVITY_MPS2
 
 __all__ = [
     "PLUGIN_MODULES",
@@ -235,7 +236,7 @@ class FilterSetup:
     origin: LocalFrame
     config: Any = None
     lever_arm_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    gravity_mps2: float = 9.80665
+    gravity_mps2: float = STANDARD_GRAVITY_MPS2
 
 
 class NavFilter:
@@ -300,19 +301,19 @@ _REGISTRY: dict[str, Factory] = {}
 
 # Built-in filters: module that registers them on import.
 _BUILTIN_MODULES: dict[str, str] = {
-    "lkf": "navd.estimation.planar",
-    "kpka": "navd.estimation.planar",
-    "ikf": "navd.estimation.planar",
-    "ekf": "navd.estimation.planar",
-    "aekf": "navd.estimation.planar",
-    "ukf": "navd.estimation.ukf",
-    "pf": "navd.estimation.pf",
+    "lkf": "navd.estimation.filters.planar",
+    "kpka": "navd.estimation.filters.planar",
+    "ikf": "navd.estimation.filters.planar",
+    "ekf": "navd.estimation.filters.planar",
+    "aekf": "navd.estimation.filters.planar",
+    "ukf": "navd.estimation.filters.planar_ukf",
+    "pf": "navd.estimation.filters.pf",
 }
 # Filters built elsewhere; the module must call register_filter(name, ...) on import.
 PLUGIN_MODULES: dict[str, str] = {
-    "ins": "navd.estimation.ins",
-    "ins-ukf": "navd.estimation.ins",
-    "baseline": "navd.estimation.baseline",
+    "ins": "navd.estimation.filters.ins",
+    "ins-ukf": "navd.estimation.filters.ins",
+    "baseline": "navd.estimation.filters.baseline",
 }
 
 

@@ -24,7 +24,7 @@ def _bad(v: Any) -> bool:
 
 
 def check_fix(fix: Any, min_sats: int, max_hdop: float) -> FixCheck:
-    """Is a navd.samples.GnssFix usable?  Reasons are short counter names."""
+    """Is a navd.model.samples.GnssFix usable?  Reasons are short counter names."""
     if fix.quality <= 0 or fix.lat_deg is None or fix.lon_deg is None:
         return FixCheck(False, "no_fix")
     if not (math.isfinite(fix.lat_deg) and math.isfinite(fix.lon_deg)):

@@ -32,9 +32,10 @@ from drivers.can_odometry import (
     load_dbc,
 )
 from navd import config as navd_config
-from navd.errors import UsageError
-from navd.recorder import McapRecorder
-from navd.samples import t_to_ns
+from navd.model import topics
+from navd.model.errors import UsageError
+from navd.model.samples import t_to_ns
+from navd.recording.writer import McapRecorder
 
 COMMA_FILES = ("t", "src", "address", "data")
 
@@ -106,7 +107,7 @@ def import_can(src: str | Path, dbc: str | Path, out: str | Path, config: navd_c
     else:
         raise UsageError(f"cannot read {src}: no such file or directory")
     dec = CanOdometryDecoder(wheel, time_base="can")
-    counts = {"/raw/can": 0, "/odometry/wheel": 0}
+    counts = {"/raw/can": 0, topics.WHEEL: 0}
     cfg_out = replace(cfg, can=replace(cfg.can, dbc=str(Path(dbc).resolve())))  # replay re-decodes with it
     rec = McapRecorder(out, config=cfg_out, metadata={"import": {"format": f"can-{fmt}", "source": src.name}},
                        compression=compression)
@@ -117,12 +118,12 @@ def import_can(src: str | Path, dbc: str | Path, out: str | Path, config: navd_c
         nonlocal seq
         if not batch:
             return
-        rec.write_raw("/raw/can", encode_frames(batch), t_to_ns(batch[-1].timestamp), counts["/raw/can"])
-        counts["/raw/can"] += 1
+        rec.write_raw(topics.RAW_CAN, encode_frames(batch), t_to_ns(batch[-1].timestamp), counts[topics.RAW_CAN])
+        counts[topics.RAW_CAN] += 1
         for ws in dec.feed_frames(batch, batch[-1].timestamp):
-            rec.write("/odometry/wheel", ws, t_to_ns(ws.t), seq)
+            rec.write(topics.WHEEL, ws, t_to_ns(ws.t), seq)
             seq += 1
-            counts["/odometry/wheel"] += 1
+            counts[topics.WHEEL] += 1
         batch.clear()
 
     try:
@@ -140,7 +141,7 @@ def import_can(src: str | Path, dbc: str | Path, out: str | Path, config: navd_c
 
 def register_format(fmt: Any) -> None:
     """`navd import can SRC --dbc DBC [--config navd.toml] --out X.mcap`."""
-    from navd.commands import import_cmd
+    from navd.cli import import_cmd
 
     p = fmt.add_parser("can", help="CAN log (candump .log, .asc, .blf, comma raw_can arrays) + DBC",
                        description="Import a CAN log: /raw/can frames and /odometry/wheel decoded with the DBC "
@@ -155,7 +156,7 @@ def _run(args: Any) -> int:
     import json
     import sys
 
-    from navd.commands import import_cmd
+    from navd.cli import import_cmd
 
     cfg = navd_config.load(args.config) if args.config else None
     res = import_can(args.src, args.dbc, import_cmd._check_out(args.out), cfg, args.compression)

@@ -29,10 +29,11 @@ from pathlib import Path
 from typing import Any
 
 from navd import config as navd_config
-from navd.errors import UsageError
 from navd.importers.writer import write_streams
-from navd.samples import GnssFix, ImuSample, ReferencePose, WheelSpeed
-from navd.schema import ValidationError, validate
+from navd.model import topics
+from navd.model.errors import UsageError
+from navd.model.samples import GnssFix, ImuSample, ReferencePose, WheelSpeed
+from navd.model.schema import ValidationError, validate
 
 log = logging.getLogger(__name__)
 
@@ -238,18 +239,18 @@ def import_csv(
     imu_rows, imu_opt = _read_table(d / "imu.csv", IMU_REQUIRED, IMU_OPTIONAL)
     gnss_rows, gnss_opt = _read_table(d / "gnss.csv", GNSS_REQUIRED, GNSS_OPTIONAL)
     streams: list[tuple[str, list[Any]]] = [
-        ("/imu", _convert(d / "imu.csv", imu_rows, lambda v: _imu(v, seq), skipped)),
-        ("/gnss/fix", _convert(d / "gnss.csv", gnss_rows, _gnss, skipped)),
+        (topics.IMU, _convert(d / "imu.csv", imu_rows, lambda v: _imu(v, seq), skipped)),
+        (topics.GNSS_FIX, _convert(d / "gnss.csv", gnss_rows, _gnss, skipped)),
     ]
     present = {"imu.csv": imu_opt, "gnss.csv": gnss_opt}
     if (d / "wheel.csv").exists():
         rows, opt = _read_table(d / "wheel.csv", WHEEL_REQUIRED, WHEEL_OPTIONAL)
         counted = list(cfg.can.counted_wheels)
-        streams.append(("/odometry/wheel", _convert(d / "wheel.csv", rows, lambda v: _wheel(v, counted), skipped)))
+        streams.append((topics.WHEEL, _convert(d / "wheel.csv", rows, lambda v: _wheel(v, counted), skipped)))
         present["wheel.csv"] = opt
     if (d / "reference.csv").exists():
         rows, opt = _read_table(d / "reference.csv", REFERENCE_REQUIRED, REFERENCE_OPTIONAL)
-        streams.append(("/reference", _convert(d / "reference.csv", rows, _reference, skipped)))
+        streams.append((topics.REFERENCE, _convert(d / "reference.csv", rows, _reference, skipped)))
         present["reference.csv"] = opt
     # The IMU counter follows time order.
     imu_sorted = streams[0][1]

@@ -16,10 +16,11 @@ from typing import Any
 
 from drivers.nmea import NmeaDecoder, options_from_config
 from navd import config as navd_config
-from navd.errors import UsageError
-from navd.location import location_from_fix, write_location
-from navd.recorder import McapRecorder
-from navd.samples import GnssFix, t_to_ns
+from navd.model import topics
+from navd.model.errors import UsageError
+from navd.model.location import location_from_fix, write_location
+from navd.model.samples import GnssFix, t_to_ns
+from navd.recording.writer import McapRecorder
 
 
 @dataclass
@@ -46,7 +47,7 @@ def import_nmea(src: str | Path, out: str | Path, config: navd_config.Config | N
         raise UsageError(f"cannot read {src}: {e.strerror or e}") from None
     cfg = config or navd_config.Config()
     dec = NmeaDecoder(options_from_config(cfg.gnss))
-    counts = {"/raw/nmea": 0, "/gnss/fix": 0, "/gnss/location": 0}
+    counts = {"/raw/nmea": 0, topics.GNSS_FIX: 0, topics.GNSS_LOCATION: 0}
     rec = McapRecorder(out, config=cfg, metadata={"import": {"format": "nmea", "source": src.name}},
                        compression=compression)
     t_last = 0.0
@@ -58,16 +59,16 @@ def import_nmea(src: str | Path, out: str | Path, config: navd_config.Config | N
             t = _fix_time(f, t_last)
             t_last = t
             fx = replace(f, t=t, t_host=None, latency_s=None)
-            rec.write("/gnss/fix", fx, t_to_ns(t), seq)
-            counts["/gnss/fix"] += 1
-            if write_location(rec, "/gnss/location", location_from_fix(fx), t_to_ns(t), seq):
-                counts["/gnss/location"] += 1
+            rec.write(topics.GNSS_FIX, fx, t_to_ns(t), seq)
+            counts[topics.GNSS_FIX] += 1
+            if write_location(rec, topics.GNSS_LOCATION, location_from_fix(fx), t_to_ns(t), seq):
+                counts[topics.GNSS_LOCATION] += 1
             seq += 1
 
     try:
         for i, line in enumerate(data.splitlines(keepends=True)):
-            rec.write_raw("/raw/nmea", line, t_to_ns(t_last), i)
-            counts["/raw/nmea"] += 1
+            rec.write_raw(topics.RAW_NMEA, line, t_to_ns(t_last), i)
+            counts[topics.RAW_NMEA] += 1
             put(dec.feed(line, t_last))
         put(dec.flush(t_last))
         path = rec.close()
@@ -78,8 +79,8 @@ def import_nmea(src: str | Path, out: str | Path, config: navd_config.Config | N
 
 
 def register_format(fmt: Any) -> None:
-    """`navd import nmea LOG --out X.mcap` (hooked into navd/commands/import_cmd.py)."""
-    from navd.commands import import_cmd
+    """`navd import nmea LOG --out X.mcap` (hooked into navd/cli/import_cmd.py)."""
+    from navd.cli import import_cmd
 
     p = fmt.add_parser("nmea", help="NMEA 0183 log (receiver capture)",
                        description="Import an NMEA 0183 log: /raw/nmea lines and decoded /gnss/fix epochs "
@@ -93,7 +94,7 @@ def _run(args: Any) -> int:
     import json
     import sys
 
-    from navd.commands import import_cmd
+    from navd.cli import import_cmd
 
     cfg = navd_config.load(args.config) if args.config else None
     res = import_nmea(args.log, import_cmd._check_out(args.out), cfg, args.compression)

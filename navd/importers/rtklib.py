@@ -47,13 +47,15 @@ from typing import Any
 import numpy as np
 
 from navd import config as navd_config
-from navd.errors import UsageError
 from navd.importers.writer import write_streams
-from navd.samples import GnssFix, ImuSample, ReferencePose
+from navd.model import topics
+from navd.model.constants import STANDARD_GRAVITY_MPS2
+from navd.model.errors import UsageError
+from navd.model.samples import GnssFix, ImuSample, ReferencePose
 
 log = logging.getLogger(__name__)
 
-G0_MPS2 = 9.80665
+G0_MPS2 = STANDARD_GRAVITY_MPS2
 GPST_UTC_LEAP_S = 18.0  # GPST - UTC since 2017
 DAY_S = 86400
 
@@ -669,7 +671,7 @@ def import_rtklib(
     if gnss_mode == "degraded":
         options["degradation"] = asdict(d)
     path, counts = write_streams(
-        out, cfg, source, options, compression, [("/reference", refs), ("/gnss/fix", fixes), ("/imu", imus)]
+        out, cfg, source, options, compression, [(topics.REFERENCE, refs), (topics.GNSS_FIX, fixes), (topics.IMU, imus)]
     )
     return ImportResult(path=path, counts=counts, options=options)
 

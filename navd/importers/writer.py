@@ -9,9 +9,10 @@ from pathlib import Path
 from typing import Any
 
 from navd.config import Config
-from navd.location import location_from_fix, write_location
-from navd.recorder import McapRecorder
-from navd.samples import t_to_ns
+from navd.model import topics
+from navd.model.location import location_from_fix, write_location
+from navd.model.samples import t_to_ns
+from navd.recording.writer import McapRecorder
 
 log = logging.getLogger(__name__)
 
@@ -44,10 +45,10 @@ def write_streams(
             seq = counts.get(topic, 0)
             rec.write(topic, msg, t_ns, seq)
             counts[topic] = seq + 1
-            if topic == "/gnss/fix":
-                n = counts.get("/gnss/location", 0)
-                if write_location(rec, "/gnss/location", location_from_fix(msg), t_ns, n):
-                    counts["/gnss/location"] = n + 1
+            if topic == topics.GNSS_FIX:
+                n = counts.get(topics.GNSS_LOCATION, 0)
+                if write_location(rec, topics.GNSS_LOCATION, location_from_fix(msg), t_ns, n):
+                    counts[topics.GNSS_LOCATION] = n + 1
     except BaseException:
         rec.abort()
         raise

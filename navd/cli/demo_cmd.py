@@ -1,0 +1,324 @@
+"""`navd demo`: the daemon on emulated devices replaying the bundled real drive.
+
+The IMU emulator (emulators.motionnode) and the NMEA emulator
+(emulators.nmea) play ``navd/data/drive_0708.mcap`` over ptys; the
+daemon reads them with the real drivers, runs the engine, records to
+``./recordings/`` and publishes on Zenoh (loopback, port 7447).  A one-line
+status goes to stderr; at the end the recording and a summary are printed.
+
+Faults for tests and demonstrations: ``--fault gnss-silence@T:D`` (the NMEA
+emulator sends nothing for D seconds from T seconds after start) and
+``--fault imu-unplug@T:D`` (the IMU pty disappears for D seconds).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import logging
+import math
+import signal
+import sys
+import tempfile
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+from navd import config as cfgmod
+from navd.model import topics
+from navd.model.errors import UsageError
+
+log = logging.getLogger("navd.demo")
+
+DEFAULT_START_AT_S = 30.0
+FAULT_KINDS = ("gnss-silence", "imu-unplug", "gnss-unplug")
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser(
+        "demo", help="run the daemon on emulated IMU + GNSS devices replaying the bundled real drive")
+    p.add_argument("--duration", type=float, default=60.0, metavar="S", help="stop after S seconds (default 60)")
+    p.add_argument("--record-dir", default="recordings", metavar="DIR", help="recordings directory (default ./recordings)")
+    p.add_argument("--speed", type=float, default=1.0, metavar="X", help="drive playback speed factor (default 1)")
+    p.add_argument("--start-at", type=float, default=DEFAULT_START_AT_S, metavar="S",
+                   help=f"start S seconds into the drive (default {DEFAULT_START_AT_S:g}: about 8 s of standstill "
+                   "for the alignment, then the car drives off)")
+    p.add_argument("--config", metavar="PATH", help="TOML merged over the drive's stored configuration")
+    p.add_argument("--listen", metavar="ENDPOINT", help="Zenoh listen endpoint (default tcp/127.0.0.1:7447)")
+    p.add_argument("--no-record", action="store_true", help="do not record")
+    p.add_argument("--can", action="store_true",
+                   help="also emulate CAN wheel speeds on a python-can virtual bus (the drive has no wheel "
+                   "data: they are synthesised from its GNSS speed, so they help the filter unrealistically)")
+    p.add_argument("--fault", action="append", default=[], metavar="KIND@T:D",
+                   help=f"inject a fault ({', '.join(FAULT_KINDS)}) at T s for D s (repeatable)")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON document on stdout")
+    p.set_defaults(func=run)
+
+
+def parse_fault(text: str) -> tuple[str, float, float]:
+    kind, _, rest = text.partition("@")
+    a, _, b = rest.partition(":")
+    try:
+        t, d = float(a), float(b)
+    except ValueError:
+        raise UsageError(f"--fault {text!r}: expected KIND@T:D with numbers T and D") from None
+    if kind not in FAULT_KINDS or not (t >= 0 and d > 0):
+        raise UsageError(f"--fault {text!r}: KIND is one of {', '.join(FAULT_KINDS)}, T >= 0, D > 0")
+    return kind, t, d
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def demo_config(args: argparse.Namespace, drive: Path, imu_url: str, gnss_url: str) -> cfgmod.Config:
+    """The drive's stored configuration (mounting, lever arm), the user's file, the demo's devices."""
+    data = base_config_dict(args, drive)
+    forced: dict[str, Any] = {
+        "imu": {"driver": "motionnode", "url": imu_url, "protocol": "sdk",
+                "rate_hz": data.get("imu", {}).get("rate_hz", 100.0) * args.speed},
+        "gnss": {"driver": "nmea", "url": gnss_url},
+        "recording": {"enabled": not args.no_record, "dir": str(Path(args.record_dir).resolve())},
+    }
+    if args.listen:
+        forced["publisher"] = {"listen": [args.listen]}
+    if args.can:
+        from emulators.can import DEMO_DBC
+
+        forced["can"] = {"enabled": True, "interface": "virtual", "channel": can_channel(), "dbc": str(DEMO_DBC)}
+    data = _merge(data, forced)
+    return cfgmod.from_dict(data)
+
+
+def base_config_dict(args: argparse.Namespace, drive: Path) -> dict[str, Any]:
+    import tomllib
+
+    from navd.recording.reader import open_recording
+
+    data = open_recording(drive).config_dict() or {}
+    if args.config:
+        try:
+            user = tomllib.loads(Path(args.config).read_text(encoding="utf-8"))
+        except (OSError, tomllib.TOMLDecodeError) as e:
+            raise UsageError(f"cannot read config {args.config}: {e}") from None
+        data = _merge(data, user)
+    return data
+
+
+def can_channel() -> str:
+    import os
+
+    return f"navd-demo-{os.getpid()}"
+
+
+class Devices:
+    """The emulated IMU and GNSS receiver on ptys, started together so their times line up."""
+
+    def __init__(self, drive: Path, speed: float, imu_rate_hz: float, start_at_s: float, tmpdir: Path,
+                 can: bool = False) -> None:
+        from emulators import nmea as nmea_emulator
+        from navd.recording.reader import open_recording
+
+        rec = open_recording(drive)
+        first: dict[str, float] = {}
+        for topic in (topics.IMU, topics.GNSS_FIX):
+            for m in rec.messages(topic):
+                first[topic] = m.value.t
+                break
+        # the NMEA emulator counts from the first fix, the IMU one from the first IMU sample
+        gnss_offset = first.get(topics.IMU, 0.0) - first.get(topics.GNSS_FIX, 0.0)
+        self.imu = make_imu_emulator(drive, tmpdir / "imu", imu_rate_hz * speed, start_at_s, speed)
+        self.gnss = nmea_emulator.Emulator(source=drive, link=tmpdir / "gnss", speed=speed, loop=True,
+                                           start_at_s=max(0.0, gnss_offset + start_at_s))
+        self.can: Any = None
+        if can:
+            from emulators.can import DEMO_DBC, CanEmulator, speed_profile_from_recording
+
+            off = gnss_offset + start_at_s
+            profile = [(t - off, v) for t, v in speed_profile_from_recording(drive) if t >= off]
+            self.can = CanEmulator(DEMO_DBC, profile, channel=can_channel(), speed=speed, scale_error=0.01,
+                                   noise_mps=0.02)
+
+    def start(self) -> tuple[str, str]:
+        if self.can is not None:
+            self.can.start()
+        return str(self.imu.start()), self.gnss.start()
+
+    def stop(self) -> None:
+        for dev in (self.imu, self.gnss, self.can):
+            if dev is None:
+                continue
+            try:
+                dev.stop()
+            except Exception as e:  # stopping must never hang the demo
+                log.warning("stopping emulator: %s", e)
+
+    def counts(self) -> dict[str, Any]:
+        out = {"imu_samples_sent": imu_sent(self.imu), "gnss_epochs_sent": self.gnss.epochs_sent,
+               "gnss_lines_sent": self.gnss.lines_sent}
+        if self.can is not None:
+            out["can_frames_sent"] = self.can.sent
+        return out
+
+
+def make_imu_emulator(drive: Path, link: Path, rate_hz: float, start_at_s: float, speed: float) -> Any:
+    """The MotionNode emulator playing the drive's IMU samples (Motion SDK stream over a pty).
+
+    It streams once the driver has configured it (``node.start()``), so every
+    sample it sends is one the driver can read.  ``speed`` compresses the
+    drive's time (the IMU then really measures a faster drive: for quick looks).
+    """
+    from emulators import motionnode as emulator
+    from emulators.imu_sources import RecordedSource
+
+    full = RecordedSource.from_mcap(drive)
+    t0 = full.t_s[0] + start_at_s
+    i0 = next((i for i, t in enumerate(full.t_s) if t >= t0), 0)
+    src = RecordedSource(f"{full.name}@{start_at_s:g}s", [(t - t0) / speed for t in full.t_s[i0:]], full.values[i0:])
+    return emulator.Emulator(src, rate_hz=rate_hz, protocol="sdk", link=link, autostart=False)
+
+
+def imu_sent(emu: Any) -> int:
+    return int(emu.samples_sent)
+
+
+def format_status(s: dict[str, Any]) -> str:
+    def f(v: Any, fmt: str, unit: str = "") -> str:
+        return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, fmt) + unit
+
+    r = s["rates_hz"]
+    return (f"navd {s['uptime_s']:5.0f}s  {s['mode']:<10} "
+            f"v {f(s['speed_mps'] and s['speed_mps'] * 3.6, '5.1f', ' km/h')}  "
+            f"hdg {f(s['heading_deg'], '5.1f', ' deg')}  std {f(s['position_std_m'], '5.2f', ' m')}  "
+            f"imu {r['imu']:.0f} Hz  gnss {r['gnss']:.1f} Hz  state {r['state']:.0f} Hz  rec {s['recording']}")
+
+
+class StatusLine:
+    def __init__(self) -> None:
+        self.tty = sys.stderr.isatty()
+        self.last = ""
+        self.modes: Counter[str] = Counter()
+        self._n = 0
+
+    def __call__(self, s: dict[str, Any]) -> None:
+        self.modes[s["mode"]] += 1
+        self.last = format_status(s)
+        self._n += 1
+        if self.tty:
+            sys.stderr.write("\r" + self.last[:160].ljust(160))
+            sys.stderr.flush()
+        elif self._n % 5 == 1:
+            print(self.last, file=sys.stderr, flush=True)
+
+    def end(self) -> None:
+        if self.tty:
+            sys.stderr.write("\n")
+
+
+async def _main(args: argparse.Namespace, faults: list[tuple[str, float, float]]) -> dict[str, Any]:
+    from navd.daemon.service import Daemon
+    from navd.data import bundled_drive_path
+
+    drive = bundled_drive_path()
+    if not drive.exists():
+        raise UsageError(f"bundled drive missing: {drive}")
+    tmp = Path(tempfile.mkdtemp(prefix="navd-demo-"))
+    base = base_config_dict(args, drive)
+    devices = Devices(drive, args.speed, float(base.get("imu", {}).get("rate_hz", 100.0)), args.start_at, tmp,
+                      can=args.can)
+    imu_url, gnss_url = devices.start()
+    status = StatusLine()
+    loop = asyncio.get_running_loop()
+    stop = asyncio.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        loop.add_signal_handler(sig, stop.set)
+    daemon_stop = asyncio.Event()
+    t0 = time.monotonic()
+    try:
+        config = demo_config(args, drive, imu_url, gnss_url)
+        daemon = Daemon(config, record_dir=config.recording.dir, on_status=status,
+                        metadata={"navd": {"demo": json.dumps({"drive": drive.name, "speed": args.speed,
+                                                                "faults": args.fault})}})
+        task = loop.create_task(daemon.run(daemon_stop, handle_signals=False))
+        handles = [loop.call_later(t, _fault, devices, kind, d) for kind, t, d in faults]
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(asyncio.shield(stop.wait()), timeout=args.duration)
+        if task.done():  # the daemon failed to start (e.g. busy Zenoh port): its exception is the error
+            task.result()
+        for h in handles:
+            h.cancel()
+        # stop the devices first so every sample they sent is read and recorded, then the daemon
+        devices.stop()
+        await asyncio.sleep(0.25)
+        daemon_stop.set()
+        await task
+    finally:
+        devices.stop()
+        status.end()
+    elapsed = time.monotonic() - t0
+    return summary(daemon, devices, status, elapsed)
+
+
+def _fault(devices: Devices, kind: str, d: float) -> None:
+    log.info("fault: %s for %.1f s", kind, d)
+    loop = asyncio.get_running_loop()
+    if kind == "gnss-silence":
+        devices.gnss.silence(d)
+    elif kind == "gnss-unplug":
+        devices.gnss.unplug()
+        loop.call_later(d, devices.gnss.replug)
+    elif kind == "imu-unplug":
+        devices.imu.unplug()
+        loop.call_later(d, devices.imu.replug)
+
+
+def summary(daemon: Any, devices: Devices, status: StatusLine, elapsed: float) -> dict[str, Any]:
+    st = daemon.latest_state
+    pub = daemon.hub.published
+    return {
+        "duration_s": round(elapsed, 3),
+        "recordings": daemon.recording_files,
+        "recorder": daemon.manager.stats() if daemon.manager else None,
+        "published": dict(pub),
+        "emulator": devices.counts(),
+        "filter": st.filter if st else None,
+        "final_state": None if st is None else {
+            "mode": st.mode, "lat_deg": st.lat_deg, "lon_deg": st.lon_deg, "speed_mps": st.speed_mps,
+            "heading_deg": st.heading_deg, "distance_m": st.distance_m, "position_std_m": st.std.position_m},
+        "modes_seen": dict(status.modes),
+        "events": [f"{e.kind}: {e.detail}" for e in daemon.events][-30:],
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    faults = [parse_fault(f) for f in args.fault]
+    if not (args.duration > 0):
+        raise UsageError("--duration must be > 0")
+    if not (0 <= args.start_at <= 500):
+        raise UsageError("--start-at must be between 0 and 500 s (the drive is 550 s long)")
+    if not (0.1 <= args.speed <= 10):
+        raise UsageError("--speed must be between 0.1 and 10")
+    doc = asyncio.run(_main(args, faults))
+    if args.json:
+        json.dump(doc, sys.stdout, indent=2, default=str)
+        sys.stdout.write("\n")
+    recs = doc["recordings"]
+    print(f"navd demo: ran {doc['duration_s']:.1f} s, filter {doc['filter']}, "
+          f"{doc['published'].get('/nav/state', 0)} states, {doc['published'].get('/imu', 0)} IMU samples, "
+          f"{doc['published'].get('/gnss/fix', 0)} GNSS fixes", file=sys.stderr)
+    fs = doc["final_state"]
+    if fs:
+        print(f"navd demo: final {fs['mode']} at {fs['lat_deg']}, {fs['lon_deg']}, "
+              f"{fs['distance_m']:.0f} m travelled", file=sys.stderr)
+    for e in doc["events"][-8:]:
+        print(f"navd demo: event {e}", file=sys.stderr)
+    if recs:
+        print(f"navd demo: recording: {', '.join(recs)}", file=sys.stderr)
+        print(f"navd demo: replay it with: navd replay {recs[-1]} --check", file=sys.stderr)
+    return 0

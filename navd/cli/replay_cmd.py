@@ -1,0 +1,81 @@
+"""`navd replay IN.mcap`: re-run decoders and engine on a recording (see navd/study/replay.py)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from navd import config as cfgmod
+from navd.model.errors import UsageError
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser(
+        "replay", help="re-run a recording's raw bytes (or samples) through the decoders and the engine")
+    p.add_argument("input", metavar="IN.mcap", nargs="+",
+                   help="recording (finished, .part or cut); several files of one daemon session in order")
+    p.add_argument("--filter", choices=cfgmod.FILTER_NAMES, help="filter to run (default: the recording's)")
+    p.add_argument("--config", metavar="PATH", help="configuration to use instead of the recording's stored one")
+    p.add_argument("--outage", action="append", default=[], metavar="T0:T1",
+                   help="withhold GNSS between T0 and T1 seconds after the first sample (repeatable)")
+    p.add_argument("--out", metavar="OUT.mcap", help="write the replay's inputs and outputs to a new MCAP")
+    p.add_argument("--samples", action="store_true",
+                   help="use the recorded decoded samples instead of re-decoding the raw bytes")
+    p.add_argument("--check", action="store_true",
+                   help="compare the replayed /nav/state to the recorded one; exit 1 on the first difference")
+    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from navd.recording.reader import RecordingError
+    from navd.study.replay import parse_outage, replay
+
+    try:
+        outages = [parse_outage(o) for o in args.outage]
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    if args.check and outages:
+        raise UsageError("--check compares with the recorded states: it cannot be combined with --outage")
+    config = cfgmod.load(args.config) if args.config else None
+    try:
+        res = replay(args.input, filter_name=args.filter, config=config, outages=outages, out=args.out,
+                     check=args.check, use_raw=not args.samples)
+    except RecordingError as e:
+        raise UsageError(str(e)) from None
+    doc = res.summary()
+    if args.json:
+        json.dump(doc, sys.stdout, indent=2, default=str)
+        sys.stdout.write("\n")
+    else:
+        _print_human(doc)
+    if args.check and res.check is not None and not res.check["identical"]:
+        if not args.json:
+            diff = res.check["first_difference"] or {}
+            if res.check.get("note"):
+                print(f"navd replay: note: {res.check['note']}", file=sys.stderr)
+            print(f"navd replay: DIFFERENT at state {diff.get('index')} (t={diff.get('t')}): "
+                  f"{', '.join(diff.get('fields', [])) or diff.get('reason', '')}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _print_human(doc: dict[str, Any]) -> None:
+    out = sys.stdout
+    print(f"{doc['input']}: {doc['kind']} recording, filter {doc['filter']} (config from {doc['config_source']})",
+          file=out)
+    print("pushed: " + ", ".join(f"{k} {v}" for k, v in doc["pushed"].items())
+          + f"; advances {doc['advances']}; GNSS masked {doc['gnss_masked']}", file=out)
+    for topic, d in doc["decoders"].items():
+        print(f"decoder {topic}: decoded {d['decoded']}, matched {d['matched']}, mismatched {d['mismatched']}, "
+              f"recorded-only {d['recorded_only']}, decoded-only {d['decoded_only']}", file=out)
+    print(f"outputs: {doc['states']} states, {doc['events']} events", file=out)
+    chk = doc.get("check")
+    if chk is not None:
+        verdict = "IDENTICAL" if chk["identical"] else "DIFFERENT"
+        print(f"check: {verdict} ({chk['compared']} of {chk['recorded']} recorded states compared, "
+              f"{chk.get('replay_extra', 0)} extra)", file=out)
+    if doc.get("out"):
+        print(f"wrote {doc['out']}", file=out)

@@ -1,1 +1,0 @@
-"""One module per `navd` sub-command; each exposes register(subparsers)."""

@@ -1,0 +1,1 @@
+"""navd/daemon."""

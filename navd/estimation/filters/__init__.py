@@ -1,0 +1,1 @@
+"""navd/estimation/filters."""

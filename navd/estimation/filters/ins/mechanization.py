@@ -1,0 +1,115 @@
+"""Strapdown mechanisation in the local NED frame (plain floats, per IMU interval).
+
+One step takes the compensated angle and velocity increments of an IMU
+interval (body frame, rad and m/s) and advances attitude (quaternion), NED
+velocity and geodetic position, keeping Earth rotation, transport rate,
+Coriolis and normal gravity.  Two-sample coning (attitude) and sculling
+(velocity) corrections use the previous interval's increments.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from navd.estimation.filters.ins import earth
+from navd.estimation.filters.ins.rotations import Quat, cross, qmul, qnormalize, quat_to_dcm, rotvec_to_quat
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(slots=True)
+class Nominal:
+    """The whole-valued navigation state the error state is relative to."""
+
+    lat: float = 0.0  # rad
+    lon: float = 0.0  # rad
+    h: float = 0.0  # m above ellipsoid
+    v: Vec3 = (0.0, 0.0, 0.0)  # NED, m/s
+    q: Quat = (1.0, 0.0, 0.0, 0.0)  # body -> NED
+    bg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # gyro bias, rad/s
+    ba: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # accel bias, m/s^2
+    sg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # gyro scale factor error (-)
+    sa: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # accel scale factor error (-)
+    s_odo: float = 0.0  # odometer scale-factor error (-)
+    mount: list[float] = field(default_factory=lambda: [0.0, 0.0])  # residual mounting pitch, yaw (rad)
+    dth_prev: Vec3 = (0.0, 0.0, 0.0)  # previous compensated increments (coning/sculling)
+    dv_prev: Vec3 = (0.0, 0.0, 0.0)
+    have_prev: bool = False
+    vel_delay: float = 0.0  # lag of the GNSS velocity behind the INS timeline (s)
+
+    def copy(self) -> Nominal:
+        return Nominal(
+            self.lat, self.lon, self.h, self.v, self.q, list(self.bg), list(self.ba), list(self.sg),
+            list(self.sa), self.s_odo, list(self.mount), self.dth_prev, self.dv_prev, self.have_prev, self.vel_delay,
+        )
+
+
+def compensate(x: Nominal, dth: Vec3, dv: Vec3, dt: float) -> tuple[Vec3, Vec3]:
+    """Remove estimated bias and scale factor from raw increments."""
+    bg, ba, sg, sa = x.bg, x.ba, x.sg, x.sa
+    return (
+        ((dth[0] - bg[0] * dt) / (1.0 + sg[0]), (dth[1] - bg[1] * dt) / (1.0 + sg[1]), (dth[2] - bg[2] * dt) / (1.0 + sg[2])),
+        ((dv[0] - ba[0] * dt) / (1.0 + sa[0]), (dv[1] - ba[1] * dt) / (1.0 + sa[1]), (dv[2] - ba[2] * dt) / (1.0 + sa[2])),
+    )
+
+
+def mechanise(x: Nominal, dth: Vec3, dv: Vec3, dt: float, coning: bool = True) -> None:
+    """Advance ``x`` in place by one interval of compensated increments dth (rad), dv (m/s)."""
+    if dt <= 0.0:
+        return
+    lat, h = x.lat, x.h
+    vn, ve, vd = x.v
+    rm, rn = earth.radii(lat)
+    wie = earth.omega_ie_n(lat)
+    wen = (ve / (rn + h), -vn / (rm + h), -ve * math.tan(lat) / (rn + h))
+    win = (wie[0] + wen[0], wie[1] + wen[1], wie[2] + wen[2])
+
+    if coning and x.have_prev:
+        cp, sp = x.dth_prev, x.dv_prev
+        c1 = cross(cp, dth)
+        phi = (dth[0] + c1[0] / 12.0, dth[1] + c1[1] / 12.0, dth[2] + c1[2] / 12.0)
+        r = cross(dth, dv)
+        s1 = cross(cp, dv)
+        s2 = cross(sp, dth)
+        dvb = (
+            dv[0] + 0.5 * r[0] + (s1[0] + s2[0]) / 12.0,
+            dv[1] + 0.5 * r[1] + (s1[1] + s2[1]) / 12.0,
+            dv[2] + 0.5 * r[2] + (s1[2] + s2[2]) / 12.0,
+        )
+    else:
+        phi = dth
+        r = cross(dth, dv)
+        dvb = (dv[0] + 0.5 * r[0], dv[1] + 0.5 * r[1], dv[2] + 0.5 * r[2])
+    x.dth_prev, x.dv_prev, x.have_prev = dth, dv, True
+
+    # velocity: specific force rotated with the attitude at the interval start,
+    # with the half-interval rotation of the navigation frame
+    c = quat_to_dcm(x.q)
+    fn = (
+        c[0][0] * dvb[0] + c[0][1] * dvb[1] + c[0][2] * dvb[2],
+        c[1][0] * dvb[0] + c[1][1] * dvb[1] + c[1][2] * dvb[2],
+        c[2][0] * dvb[0] + c[2][1] * dvb[1] + c[2][2] * dvb[2],
+    )
+    z = (0.5 * win[0] * dt, 0.5 * win[1] * dt, 0.5 * win[2] * dt)
+    zc = cross(z, fn)
+    g = earth.gravity_mps2(lat, h)
+    cw = (2.0 * wie[0] + wen[0], 2.0 * wie[1] + wen[1], 2.0 * wie[2] + wen[2])
+    cor = cross(cw, (vn, ve, vd))
+    vn1 = vn + fn[0] - zc[0] - cor[0] * dt
+    ve1 = ve + fn[1] - zc[1] - cor[1] * dt
+    vd1 = vd + fn[2] - zc[2] + (g - cor[2]) * dt
+
+    # position: trapezoidal velocity
+    h1 = h - 0.5 * (vd + vd1) * dt
+    hm = 0.5 * (h + h1)
+    lat1 = lat + 0.5 * (vn + vn1) / (rm + hm) * dt
+    latm = 0.5 * (lat + lat1)
+    _, rnm = earth.radii(latm)
+    x.lon += 0.5 * (ve + ve1) / ((rnm + hm) * math.cos(latm)) * dt
+    x.lat, x.h, x.v = lat1, h1, (vn1, ve1, vd1)
+
+    # attitude: body rotation (coning-corrected) and navigation-frame rotation
+    qb = rotvec_to_quat(phi[0], phi[1], phi[2])
+    qn = rotvec_to_quat(-win[0] * dt, -win[1] * dt, -win[2] * dt)
+    x.q = qnormalize(qmul(qmul(qn, x.q), qb))

@@ -1,0 +1,165 @@
+"""``ins-ukf``: the INS error-state model with the covariance propagated by sigma points.
+
+The nominal state is mechanised sample by sample exactly as in ``ins``.  Over
+each covariance interval, 2n+1 sigma points of the error state are applied to
+the nominal state at the interval start, each is mechanised through the same
+(averaged) increments with the nonlinear strapdown equations (vectorised over
+the points), and the propagated errors relative to the propagated nominal give
+the predicted covariance.  Measurement updates are the EKF's (the aiding models
+are linear in the error state to first order), Joseph form.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from navd.estimation.filters.ins import earth
+from navd.estimation.filters.ins.ekf import IA, IBA, IBG, IP, ISA, ISG, IV, NX, InsEkf
+from navd.estimation.filters.ins.filter import InsFilter
+from navd.estimation.filters.ins.mechanization import Nominal
+from navd.estimation.filters.ins.rotations import quat_to_dcm
+
+
+def _skew_batch(v: np.ndarray) -> np.ndarray:
+    S = np.zeros((v.shape[0], 3, 3))
+    S[:, 0, 1], S[:, 0, 2] = -v[:, 2], v[:, 1]
+    S[:, 1, 0], S[:, 1, 2] = v[:, 2], -v[:, 0]
+    S[:, 2, 0], S[:, 2, 1] = -v[:, 1], v[:, 0]
+    return S
+
+
+def _rodrigues_batch(phi: np.ndarray) -> np.ndarray:
+    """exp([phi x]) for each row of phi, shape (n, 3, 3)."""
+    a = np.linalg.norm(phi, axis=1)
+    small = a < 1e-10
+    a_safe = np.where(small, 1.0, a)
+    K = _skew_batch(phi / a_safe[:, None])
+    s = np.where(small, 0.0, np.sin(a))[:, None, None]
+    c = np.where(small, 0.0, 1.0 - np.cos(a))[:, None, None]
+    return np.eye(3)[None] + s * K + c * (K @ K)
+
+
+class InsUkfCore(InsEkf):
+    name = "ins-ukf"
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        n = NX
+        alpha, beta, kappa = 1e-3, 2.0, 0.0
+        lam = alpha * alpha * (n + kappa) - n
+        self._gamma = math.sqrt(n + lam)
+        wm = np.full(2 * n + 1, 1.0 / (2.0 * (n + lam)))
+        wc = wm.copy()
+        wm[0] = lam / (n + lam)
+        wc[0] = lam / (n + lam) + (1.0 - alpha * alpha + beta)
+        self._wm, self._wc = wm, wc
+        self._x0: Nominal | None = None
+
+    def predict(self, dth_raw, dv_raw, dt):  # type: ignore[no-untyped-def]
+        if self._x0 is None:
+            self._x0 = self.x.copy()
+        super().predict(dth_raw, dv_raw, dt)
+
+    def flush_covariance(self) -> None:
+        dt = self._acc_dt
+        if dt <= 0.0:
+            return
+        x0 = self._x0 if self._x0 is not None else self.x.copy()
+        a, b = self._acc_dth, self._acc_dv
+        dth = np.array(a)
+        dv = np.array(b)
+        self._acc_dt = 0.0
+        self._acc_dth = [0.0, 0.0, 0.0]
+        self._acc_dv = [0.0, 0.0, 0.0]
+        self._x0 = None
+        n = NX
+        try:
+            L = np.linalg.cholesky(self.P + 1e-18 * np.eye(n))
+        except np.linalg.LinAlgError:
+            w, V = np.linalg.eigh(0.5 * (self.P + self.P.T))
+            L = V * np.sqrt(np.maximum(w, 0.0))
+            self._events_pending = True
+        X = np.zeros((2 * n + 1, n))
+        X[1:n + 1] = self._gamma * L.T
+        X[n + 1:] = -self._gamma * L.T
+        Y = self._propagate_points(x0, X, dth, dv, dt)
+        mean = self._wm @ Y
+        D = Y - mean
+        P = (D.T * self._wc) @ D
+        # GM decay of the sensor states and process noise
+        for i, tau in ((IBG, self.p.gyro_bias_tau_s), (IBA, self.p.accel_bias_tau_s), (ISG, self.p.gyro_scale_tau_s), (ISA, self.p.accel_scale_tau_s)):
+            e = math.exp(-dt / tau)
+            P[i:i + 3, :] *= e
+            P[:, i:i + 3] *= e
+        if self.hold_heading:
+            # heading held at standstill: its error does not evolve (as in the EKF)
+            P[IA + 2, :] = self.P[IA + 2, :]
+            P[:, IA + 2] = self.P[:, IA + 2]
+        P = self.add_process_noise(P, dt)
+        self.P = 0.5 * (P + P.T)
+
+    def _propagate_points(self, x0: Nominal, X: np.ndarray, dth: np.ndarray, dv: np.ndarray, dt: float) -> np.ndarray:
+        """Nonlinear propagation of error sigma points over one interval (vectorised)."""
+        m = X.shape[0]
+        rm, rn = earth.radii(x0.lat)
+        C0 = np.array(quat_to_dcm(x0.q))
+        # perturbed true states: r = r_hat - dr, v = v_hat - dv, C = exp(phi x) C_hat, bias = b_hat + db
+        lat = x0.lat - X[:, IP] / (rm + x0.h)
+        lon = x0.lon - X[:, IP + 1] / ((rn + x0.h) * math.cos(x0.lat))
+        h = x0.h + X[:, IP + 2]
+        v = np.asarray(x0.v)[None, :] - X[:, IV:IV + 3]
+        C = _rodrigues_batch(X[:, IA:IA + 3]) @ C0
+        bg = np.asarray(x0.bg)[None, :] + X[:, IBG:IBG + 3]
+        ba = np.asarray(x0.ba)[None, :] + X[:, IBA:IBA + 3]
+        sg = np.asarray(x0.sg)[None, :] + X[:, ISG:ISG + 3]
+        sa = np.asarray(x0.sa)[None, :] + X[:, ISA:ISA + 3]
+        # the same raw increments, compensated with each point's sensor errors
+        # (the accumulated increments are already compensated with the nominal values)
+        raw_th = dth * (1.0 + np.asarray(x0.sg)) + np.asarray(x0.bg) * dt
+        raw_v = dv * (1.0 + np.asarray(x0.sa)) + np.asarray(x0.ba) * dt
+        th = (raw_th[None, :] - bg * dt) / (1.0 + sg)
+        dvb = (raw_v[None, :] - ba * dt) / (1.0 + sa)
+        dvb = dvb + 0.5 * np.cross(th, dvb)
+
+        s2 = np.sin(lat) ** 2
+        w2 = 1.0 - earth.WGS84_E2 * s2
+        RN = earth.WGS84_A_M / np.sqrt(w2)
+        RM = RN * (1.0 - earth.WGS84_E2) / w2
+        W = earth.OMEGA_IE_RADPS
+        wie = np.stack((W * np.cos(lat), np.zeros(m), -W * np.sin(lat)), axis=1)
+        wen = np.stack((v[:, 1] / (RN + h), -v[:, 0] / (RM + h), -v[:, 1] * np.tan(lat) / (RN + h)), axis=1)
+        win = wie + wen
+        g = earth.gravity_mps2(x0.lat, x0.h) + (earth.gravity_mps2(x0.lat, x0.h + 1.0) - earth.gravity_mps2(x0.lat, x0.h)) * (h - x0.h)
+        fn = np.einsum("kij,kj->ki", C, dvb)
+        fn = fn - 0.5 * np.cross(win * dt, fn)
+        v1 = v + fn - np.cross(2 * wie + wen, v) * dt
+        v1[:, 2] += g * dt
+        vm = 0.5 * (v + v1)
+        h1 = h - vm[:, 2] * dt
+        lat1 = lat + vm[:, 0] / (RM + h) * dt
+        lon1 = lon + vm[:, 1] / ((RN + h) * np.cos(lat)) * dt
+        C1 = _rodrigues_batch(-win * dt) @ C @ _rodrigues_batch(th)
+        # errors relative to the propagated nominal (point 0 is the unperturbed state)
+        Y = np.zeros_like(X)
+        rm1, rn1 = earth.radii(float(lat1[0]))
+        Y[:, IP] = (lat1[0] - lat1) * (rm1 + h1[0])
+        Y[:, IP + 1] = (lon1[0] - lon1) * (rn1 + h1[0]) * math.cos(lat1[0])
+        Y[:, IP + 2] = h1 - h1[0]
+        Y[:, IV:IV + 3] = v1[0][None, :] - v1
+        # C_true = exp(phi x) C_hat  ->  phi from C_true C_hat^T
+        M = C1 @ C1[0].T
+        A = 0.5 * (M - np.transpose(M, (0, 2, 1)))
+        Y[:, IA] = A[:, 2, 1]
+        Y[:, IA + 1] = A[:, 0, 2]
+        Y[:, IA + 2] = A[:, 1, 0]
+        Y[:, IBG:] = X[:, IBG:]
+        return Y
+
+
+class InsUkfFilter(InsFilter):
+    """``ins-ukf``: :class:`InsFilter` with the sigma-point covariance propagation."""
+
+    name = "ins-ukf"
+    core_cls = InsUkfCore
