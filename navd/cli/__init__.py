@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import logging
 import sys
 from collections.abc import Sequence
 
 from navd import __version__
+from navd.cli.log_setup import configure_logging
 from navd.config import ConfigError
 from navd.model.errors import UsageError
 from navd.model.schema import ValidationError
@@ -57,11 +57,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
-        logging.basicConfig(
-            level=logging.DEBUG if args.verbose else logging.INFO,
-            format="%(levelname)s %(name)s: %(message)s",
-            stream=sys.stderr,
-        )
+        configure_logging(args.verbose)
         if not getattr(args, "func", None):
             parser.print_help(sys.stderr)
             return 2
