@@ -35,6 +35,7 @@ COMMAND_MODULES = [
     "navd.cli.stats_cmd",
     "navd.cli.calibrate_cmd",
     "navd.cli.events_cmd",
+    "navd.cli.export_cmd",
 ]
 
 
