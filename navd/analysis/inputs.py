@@ -316,7 +316,7 @@ def load_rda(path: Path, rate_hz: float | None = None, gyro_unit: str = "deg/s",
     try:
         import rdata
     except ImportError:
-        raise UsageError("reading .rda needs the 'rdata' package (pip install rdata)") from None
+        raise UsageError("reading .rda needs the 'rdata' package (pip install 'navd[analysis]')") from None
     attrs: dict[str, object] = {}
 
     def _imu(obj: Any, a: Any) -> Any:

@@ -24,11 +24,11 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
-import pywt
 from numpy.typing import NDArray
 from scipy import signal
 
 from navd.config import PrefilterConfig
+from navd.model.errors import UsageError
 from navd.model.samples import ImuSample
 
 FloatArray = NDArray[np.float64]
@@ -90,6 +90,10 @@ def wavelet_denoise(
 
     The noise std is estimated per channel from the finest details (MAD / 0.6745).
     """
+    try:
+        import pywt  # optional (the wavelet prefilter is off by default): pip install 'navd[analysis]'
+    except ImportError:
+        raise UsageError("the wavelet prefilter needs PyWavelets (pip install 'navd[analysis]')") from None
     x2 = np.asarray(x, dtype=float)
     one = x2.ndim == 1
     cols = x2[:, None] if one else x2
