@@ -7,9 +7,10 @@ Layers, as every driver (drivers/base.py):
   (per-wheel m/s in the configured order + vehicle speed);
 * :class:`CanOdometryDecoder` is the pure stream decoder over the raw record encoding below
   (live and replay run the same code);
-* :class:`CanOdometryDriver` reads a python-can bus, emits ``RawChunk(topics.RAW_CAN)`` and
-  WheelSpeed samples; bus errors, error frames and a silent bus go to counters and state,
-  never to an exception; the bus is reopened with backoff after an error.
+* :class:`CanOdometryDriver` reads a python-can bus in batches; the reconnect loop, raw
+  recording (``topics.RAW_CAN``, the encoding below) and state are
+  :class:`drivers.base.DeviceDriver`'s.  Bus errors, error frames and a silent bus go to
+  counters and state, never to an exception; the bus is reopened with backoff after an error.
 
 Raw byte encoding of ``/raw/can`` (little endian, records concatenated; one chunk may hold
 several): a 16-byte header ``<d I B B B B`` = timestamp [s, the interface's clock], arbitration
@@ -25,7 +26,6 @@ not reach the samples; a jump of the CAN clock (adapter reset) restarts the wind
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import re
 import struct
@@ -35,14 +35,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from drivers.base import Emit, RawChunk, host_time_s
-from navd.config import ConfigError
+from drivers.base import Backoff, Chunk, Clock, ConnectionState, DeviceDriver, host_time_s
+from navd.config import CanConfig, Config, ConfigError
 from navd.model import topics
-from navd.model.samples import WheelSpeed, t_to_ns
+from navd.model.samples import WheelSpeed
 
 log = logging.getLogger(__name__)
 
-RAW_TOPIC = topics.RAW_CAN
 HEADER = struct.Struct("<dIBBBB")
 F_EXTENDED, F_REMOTE, F_ERROR, F_FD, F_BRS, F_ESI = 1, 2, 4, 8, 16, 32
 UNIT_TO_MPS = {"km/h": 1 / 3.6, "m/s": 1.0, "mph": 0.44704}
@@ -224,6 +223,13 @@ class CanOdometryDecoder:
         self._offsets.append(off)
         return t_can + min(self._offsets)
 
+    def flush(self, t_host_s: float) -> list[WheelSpeed]:
+        """End of stream: nothing is held but a partial record (never live: chunks are whole records)."""
+        if self._partial:
+            self._c["bad_records"] += 1
+            self._partial = b""
+        return []
+
     def feed(self, data: bytes, t_host_s: float) -> list[WheelSpeed]:
         frames, rest = decode_frames(self._partial + data)
         self._partial = (self._partial + data)[len(self._partial + data) - rest :] if rest else b""
@@ -255,11 +261,11 @@ class CanOdometryDecoder:
         return out
 
 
-def _can_section(config: Any) -> Any:
-    return config.can if hasattr(config, "can") else config
+def _can_section(config: Config | CanConfig) -> CanConfig:
+    return config.can if isinstance(config, Config) else config
 
 
-def decoder_from_config(config: Any, time_base: str = "host") -> CanOdometryDecoder:
+def decoder_from_config(config: Config | CanConfig, time_base: str = "host") -> CanOdometryDecoder:
     """Decoder from a Config (or its ``[can]`` section); DbcError when the DBC or the names are wrong."""
     can = _can_section(config)
     if not can.dbc:
@@ -269,10 +275,13 @@ def decoder_from_config(config: Any, time_base: str = "host") -> CanOdometryDeco
 
 
 # ---------------------------------------------------------------------- async driver
-class CanOdometryDriver:
-    """Reads a python-can bus; see the module doc.  ``bus_factory`` (tests) replaces ``can.Bus``."""
+class CanOdometryDriver(DeviceDriver[Any]):
+    """Reads a python-can bus; see the module doc.  ``bus_factory`` (tests) replaces ``can.Bus``.
+
+    Silence is measured on wheel-speed samples, not on frames: a bus carries other traffic."""
 
     name = "can"
+    raw_topic = topics.RAW_CAN
 
     def __init__(
         self,
@@ -280,36 +289,21 @@ class CanOdometryDriver:
         interface: str = "socketcan",
         channel: str = "can0",
         bitrate: int | None = 500000,
+        *,
         silent_timeout_s: float = 1.0,
-        backoff_s: tuple[float, float] = (0.2, 5.0),
+        backoff: Backoff | None = None,
         bus_factory: Callable[[], Any] | None = None,
+        clock: Clock = host_time_s,
     ) -> None:
-        self.decoder = decoder
+        self.decoder: CanOdometryDecoder = decoder
+        super().__init__(decoder, where=f"{interface} {channel}", silent_timeout_s=silent_timeout_s,
+                         backoff=backoff or Backoff(0.2, 5.0), clock=clock)
         self.interface = interface
         self.channel = channel
         self.bitrate = bitrate
-        self.silent_timeout_s = silent_timeout_s
-        self.backoff_s = backoff_s
         self.bus_factory = bus_factory
-        self._state = "connecting"
-        self._last_wheel = 0.0
-        self._d: dict[str, int] = {"connects": 0, "bus_errors": 0, "open_errors": 0, "silent_periods": 0}
 
-    @classmethod
-    def from_config(cls, config: Any, **kw: Any) -> CanOdometryDriver:
-        """Driver from a Config (or its ``[can]`` section); raises DbcError (a ConfigError) at start-up."""
-        can = _can_section(config)
-        return cls(decoder_from_config(can), can.interface, can.channel, can.bitrate, can.silent_timeout_s, **kw)
-
-    def counters(self) -> dict[str, int | float]:
-        return {**self.decoder.counters(), **self._d}
-
-    def state(self) -> str:
-        if self._state == "ok" and host_time_s() - self._last_wheel > self.silent_timeout_s:
-            return "silent"
-        return self._state
-
-    def _open(self) -> Any:
+    def open(self) -> Any:
         if self.bus_factory is not None:
             return self.bus_factory()
         import can
@@ -319,59 +313,27 @@ class CanOdometryDriver:
             kw["bitrate"] = self.bitrate  # socketcan: the bit rate is set on the interface (ip link)
         return can.Bus(**kw)
 
-    async def run(self, emit: Emit) -> None:
-        loop = asyncio.get_running_loop()
-        delay = self.backoff_s[0]
-        while True:
-            self._state = "connecting"
-            try:
-                bus = await loop.run_in_executor(None, self._open)
-            except Exception as e:
-                self._d["open_errors"] += 1
-                self._state = "disconnected"
-                log.debug("can: cannot open %s %s: %s", self.interface, self.channel, e)
-                await asyncio.sleep(delay)
-                delay = min(delay * 2, self.backoff_s[1])
-                continue
-            self._d["connects"] += 1
-            self._state = "ok"
-            self._last_wheel = host_time_s()
-            try:
-                await self._read(loop, bus, emit)
-            except asyncio.CancelledError:
-                raise
-            except Exception as e:  # CanError, OSError: bus-off, adapter gone...
-                self._d["bus_errors"] += 1
-                self._state = "error"
-                log.warning("can: bus error on %s %s: %s", self.interface, self.channel, e)
-            finally:
-                with contextlib.suppress(Exception):
-                    bus.shutdown()
-            await asyncio.sleep(delay)
+    async def read(self, conn: Any, timeout_s: float) -> Chunk | None:
+        msgs = await asyncio.get_running_loop().run_in_executor(None, _recv_batch, conn, timeout_s)
+        if not msgs:
+            return None
+        return self.clock(), encode_frames(frame_from_message(m) for m in msgs)
 
-    async def _read(self, loop: asyncio.AbstractEventLoop, bus: Any, emit: Emit) -> None:
-        silent = False
-        while True:
-            msgs = await loop.run_in_executor(None, _recv_batch, bus, 0.1)
-            t = host_time_s()
-            if msgs:
-                frames = [frame_from_message(m) for m in msgs]
-                emit(RawChunk(RAW_TOPIC, t_to_ns(t), encode_frames(frames)))
-                samples = self.decoder.feed_frames(frames, t)
-                for s in samples:
-                    emit(s)
-                if samples:
-                    self._last_wheel = t
-                    silent = False
-            if not silent and t - self._last_wheel > self.silent_timeout_s:
-                silent = True
-                self._d["silent_periods"] += 1
-                log.warning("can: no %s frame for %.1f s", self.decoder.wheel.spec.message, self.silent_timeout_s)
+    def close(self, conn: Any) -> None:
+        conn.shutdown()
+
+    def lost_state(self, error: Exception | None) -> ConnectionState:
+        return ConnectionState.ERROR if error is not None else ConnectionState.DISCONNECTED  # bus-off, adapter gone
+
+    def idle_since(self) -> float:
+        return self._last_sample
 
 
-def driver_from_config(config: Any, **kw: Any) -> CanOdometryDriver:
-    """``CanOdometryDriver.from_config`` (the daemon's entry point)."""
-    return CanOdometryDriver.from_config(config, **kw)
+def driver_from_config(config: Config | CanConfig, **kw: Any) -> CanOdometryDriver:
+    """The driver for navd's ``[can]`` section; raises DbcError (a ConfigError) at start-up."""
+    can = _can_section(config)
+    return CanOdometryDriver(decoder_from_config(can), can.interface, can.channel, can.bitrate,
+                             silent_timeout_s=can.silent_timeout_s, **kw)
 
 
 def _recv_batch(bus: Any, timeout: float) -> list[Any]:

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
-from drivers.nmea import _time_of_day, with_checksum
+from drivers.nmea_sentences import time_of_day, with_checksum
 from navd.model import topics
 from navd.model.samples import GnssFix
 
@@ -147,7 +147,7 @@ def epochs_from_log(path: str | os.PathLike[str]) -> list[Epoch]:
         line = raw.rstrip(b"\r\n") + b"\r\n"
         parts = raw.decode("ascii", "replace").split("*")[0].split(",")
         idx = {"RMC": 1, "GGA": 1, "GNS": 1, "GLL": 5}.get(parts[0][3:6]) if len(parts[0]) == 6 else None
-        tod = _time_of_day(parts[idx]) if idx is not None and idx < len(parts) else None
+        tod = time_of_day(parts[idx]) if idx is not None and idx < len(parts) else None
         if tod is not None and (cur_tod is None or abs(tod - cur_tod) > 0.0105) or not groups:
             groups.append((tod, []))
             cur_tod = tod if tod is not None else cur_tod

@@ -10,7 +10,7 @@ import cantools
 import numpy as np
 import pytest
 
-from drivers.base import RawChunk
+from drivers.base import Backoff, RawChunk
 from drivers.can_odometry import (
     CanOdometryDecoder,
     CanOdometryDriver,
@@ -19,6 +19,7 @@ from drivers.can_odometry import (
     WheelSpec,
     WheelSpeedDecoder,
     decode_frames,
+    driver_from_config,
     encode_frames,
     load_dbc,
 )
@@ -79,7 +80,7 @@ def test_2018_dbc_gives_clear_error(tmp_path: Path, capsys: pytest.CaptureFixtur
     # the daemon's start-up path: a ConfigError (exit 2 in the CLI) naming the file and the line
     cfg = navd_config.from_dict({"can": {"enabled": True, "dbc": str(DBC_2018)}})
     with pytest.raises(navd_config.ConfigError, match=r"f70b8dc\.dbc: line 4"):
-        CanOdometryDriver.from_config(cfg.can)
+        driver_from_config(cfg.can)
     with pytest.raises(DbcError, match="cannot read DBC"):
         load_dbc(tmp_path / "missing.dbc")
     with pytest.raises(DbcError, match="no signal WHEEL_SPEED_XX"):
@@ -146,7 +147,7 @@ def test_virtual_bus_100hz_with_bus_errors() -> None:
             self.bus.shutdown()
 
     dec = CanOdometryDecoder(WheelSpeedDecoder(load_dbc(DBC), spec))
-    drv = CanOdometryDriver(dec, silent_timeout_s=0.3, backoff_s=(0.05, 0.2), bus_factory=FlakyBus)
+    drv = CanOdometryDriver(dec, silent_timeout_s=0.3, backoff=Backoff(0.05, 0.2), bus_factory=FlakyBus)
     got: list[WheelSpeed] = []
     raw: list[RawChunk] = []
     states: list[str] = []
@@ -176,7 +177,7 @@ def test_virtual_bus_100hz_with_bus_errors() -> None:
     finally:
         emu.stop()
     c = drv.counters()
-    assert c["bus_errors"] == 1 and c["connects"] == 2
+    assert c["read_errors"] == 1 and c["connects"] == 2
     assert c["error_frames"] > 0 and c["decode_errors"] > 0
     assert c["silent_periods"] >= 1 and states == ["silent", "ok"]
     assert len(got) > 80  # ~1.9 s of 100 Hz minus faults, reconnect and silence

@@ -8,7 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from drivers.base import RawChunk
+from drivers.base import Backoff, RawChunk
 from drivers.nmea import NmeaDecoder, NmeaDriver
 from emulators.nmea import Emulator, Faults, fixes_from_recording
 from navd.model.samples import GnssFix
@@ -28,7 +28,7 @@ def test_emulator_pty_driver_unplug_replug(tmp_path: Path) -> None:
         elif isinstance(x, RawChunk):
             raw.append(x)
 
-    drv = NmeaDriver(str(link), 115200, silent_timeout_s=0.5, backoff_s=(0.05, 0.2))
+    drv = NmeaDriver(str(link), 115200, silent_timeout_s=0.5, backoff=Backoff(0.05, 0.2))
 
     async def scenario() -> None:
         emu.start()

@@ -18,7 +18,8 @@ from typing import Any
 
 import pytest
 
-from drivers.nmea import NmeaDecoder, _time_of_day
+from drivers.nmea_decoder import NmeaDecoder
+from drivers.nmea_sentences import time_of_day
 from navd.model.samples import GnssFix
 
 DATA = Path(__file__).parent / "data" / "gpsd"
@@ -56,7 +57,7 @@ def _sentence_tod(line: str) -> float | None:
     idx = {"RMC": 1, "GGA": 1, "GNS": 1, "GST": 1, "ZDA": 1, "GLL": 5}.get(parts[0][3:6])
     if idx is None or idx >= len(parts):
         return None
-    return _time_of_day(parts[idx])
+    return time_of_day(parts[idx])
 
 
 @dataclass

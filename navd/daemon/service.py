@@ -32,7 +32,6 @@ import contextlib
 import logging
 import queue
 import signal
-import sys
 import threading
 import time
 from collections import deque
@@ -75,32 +74,6 @@ LOST_AFTER_S = {"/imu": 0.5, topics.GNSS_FIX: 3.0, topics.WHEEL: 1.0}
 DEVICE_OF_TOPIC = {"/imu": "imu", topics.GNSS_FIX: "gnss", topics.WHEEL: "can"}
 
 StatusFn = Callable[[dict[str, Any]], None]
-
-
-def record_decoder_flushes(driver: Any, publish: Callable[[str, bytes, int], Any]) -> bool:
-    """Record each ``driver.decoder.flush(t)`` as an empty raw chunk at ``t`` (the flush marker).
-
-    Drivers flush their stream decoder when a device goes away, so the samples
-    it still held are not lost.  Those samples have no bytes of their own in
-    ``/raw/...``; the marker tells ``navd replay`` to flush its decoder at the
-    same point, which keeps the replayed decoder's state identical to the live
-    one.  Drivers that emit the marker themselves set ``emits_flush_markers``.
-    """
-    dec = getattr(driver, "decoder", None)
-    mod = sys.modules.get(type(driver).__module__)
-    topic = getattr(mod, "RAW_TOPIC", None)
-    if dec is None or not callable(getattr(dec, "flush", None)) or topic is None \
-            or getattr(driver, "emits_flush_markers", False):
-        return False
-    orig = dec.flush
-
-    def flush(t_host_s: float | None = None) -> Any:
-        t = host_time_s() if t_host_s is None else t_host_s
-        publish(topic, b"", t_to_ns(t))
-        return orig(t)
-
-    dec.flush = flush
-    return True
 
 
 class _Rates:
@@ -448,7 +421,6 @@ class Daemon:
             self._output(Event(t=host_time_s(), kind="recording.recovered",
                                detail=f"recovered {p.name} left by an unclean exit", data={"file": str(p)}))
         for d in self.drivers:
-            record_decoder_flushes(d, self.hub.publish)
             self._tasks.append(loop.create_task(self._run_driver(d), name=f"driver:{d.name}"))
         self._engine_loop = PeriodicLoop("engine", 1.0 / self.config.engine.rate_hz, self._engine_tick)
         self._diag_loop = PeriodicLoop("diagnostics", self.config.publisher.diagnostics_period_s, self._diag_tick)
