@@ -18,6 +18,7 @@ from typing import Any
 from drivers.base import Chunk, Clock, DeviceDriver, StreamDecoder
 
 POLL_INTERVAL_S = 0.005  # ports without a descriptor: read this often
+READ_BLOCK = 4096  # bytes per read: with timeout=0 pyserial returns what is there (in_waiting of a socket is 0/1)
 
 
 def open_serial(url: str, baud: int, exclusive: bool = True) -> Any:
@@ -57,7 +58,7 @@ class SerialPort:
     def _on_readable(self) -> None:
         assert self._ready is not None
         try:
-            data = self.ser.read(max(int(self.ser.in_waiting), 1))
+            data = self.ser.read(READ_BLOCK)
         except Exception as e:  # noqa: BLE001 - SerialException / OSError: unplugged
             self._error = e
             self._detach()
@@ -73,8 +74,10 @@ class SerialPort:
             return await self._poll(timeout_s)
         if not self._chunks and self._error is None:
             ready.clear()
+            # asyncio.timeout, not wait_for: 3.11's wait_for swallows a cancel that meets a set event
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(ready.wait(), timeout_s)
+                async with asyncio.timeout(timeout_s):
+                    await ready.wait()
         if self._chunks:
             return self._chunks.popleft()  # the bytes read before an error go out first
         if self._error is not None:
@@ -84,7 +87,7 @@ class SerialPort:
     async def _poll(self, timeout_s: float) -> Chunk | None:
         end = time.monotonic() + timeout_s
         while True:
-            data = self.ser.read(4096)
+            data = self.ser.read(READ_BLOCK)
             if data:
                 return self.clock(), bytes(data)
             if time.monotonic() >= end:

@@ -8,7 +8,7 @@ python-can's in-process ``virtual`` bus).  Each wheel gets a seeded scale-factor
 odometer scale estimate has something to find.  Fault injection: ``error_frame_rate`` (error
 frames between good ones), ``bad_dlc_rate`` (frames cut to 2 bytes) and ``silence(seconds)``.
 
-    emu = CanEmulator(dbc, profile, channel="navd-demo").start(); ...; emu.stop()
+    emu = Emulator(dbc, profile, channel="navd-demo").start(); ...; emu.stop()
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ def speed_profile_from_recording(path: str | Path | None = None) -> list[tuple[f
     return [(f.t - t0, float(f.speed_mps or 0.0)) for f in fixes]
 
 
-class CanEmulator:
+class Emulator:
     def __init__(self, dbc: str | Path, profile: Sequence[tuple[float, float]], spec: WheelSpec | None = None,
                  interface: str = "virtual", channel: str = "navd-can", rate_hz: float = 100.0,
                  scale_error: float = 0.0, noise_mps: float = 0.0, error_frame_rate: float = 0.0,
@@ -78,7 +78,7 @@ class CanEmulator:
             sig[self.spec.speed_signal] = v * k
         return bytes(self.msg.encode(sig, scaling=True, strict=False))
 
-    def start(self) -> CanEmulator:
+    def start(self) -> Emulator:
         import can
 
         self.bus = can.Bus(interface=self.interface, channel=self.channel)

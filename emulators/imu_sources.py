@@ -113,10 +113,11 @@ class RecordedSource:
 
 def _with_mag_noise(vals: Sequence[Sample9], seed: int = 7) -> list[Sample9]:
     rng = random.Random(seed)
-    out = []
+    out: list[Sample9] = []
     for v in vals:
-        out.append((*v[:6], *(x + rng.gauss(0.0, MAG_NOISE_UT) for x in v[6:9])))  # type: ignore[arg-type]
-    return out  # type: ignore[return-value]
+        mx, my, mz = (x + rng.gauss(0.0, MAG_NOISE_UT) for x in v[6:9])
+        out.append((v[0], v[1], v[2], v[3], v[4], v[5], mx, my, mz))
+    return out
 
 
 @dataclass

@@ -24,105 +24,42 @@ Python API (used by ``navd demo`` and the tests)::
     emu.unplug(); emu.replug(); emu.stall(0.5)
     emu.samples_sent; emu.stop()
 
-Run ``python -m emulators.motionnode --help`` for the command line.
+The frame encoding is :mod:`emulators.motionnode_wire`, the byte faults
+:mod:`emulators.byte_faults`; run ``python -m emulators.motionnode --help`` for
+the command line (:mod:`emulators.motionnode_cli`).
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
-import math
 import os
 import random
 import re
 import select
 import socket
-import struct
 import sys
 import tempfile
 import threading
 import time
 import tty
 from collections import deque
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from emulators.byte_faults import Faults
 from emulators.imu_sources import Sample9, SampleSource, make_source
+from emulators.motionnode_wire import WireFormat, encode_sample, handshake, take_frames
 from firmware_interface import legacy, sdk
 from firmware_interface.commands import ConsoleReply, encode_console_reply
-from firmware_interface.units import raw_to_sensor, sensor_to_raw, sensor_to_si, si_to_sensor
+
+__all__ = ["PROTOCOLS", "Emulator", "Faults"]
 
 PROTOCOLS = ("sdk", "legacy-serial")
-_F9 = struct.Struct("<9f")
-_F14 = struct.Struct("<14f")
-
-
-@dataclass
-class Faults:
-    """Damage applied to the outgoing byte stream (probabilities per byte / per frame)."""
-
-    flip_prob: float = 0.0  # per byte: replaced by a different random byte
-    drop_prob: float = 0.0  # per byte: left out
-    garbage_prob: float = 0.0  # per frame: a burst of random bytes before it
-    garbage_max: int = 64  # burst length 1..garbage_max
-    seed: int = 0
-    counts: dict[str, int] = field(default_factory=lambda: {"flipped": 0, "dropped": 0, "garbage_bytes": 0, "damaged_frames": 0})
-
-    def __post_init__(self) -> None:
-        self._rng = random.Random(self.seed)
-
-    @property
-    def active(self) -> bool:
-        return bool(self.flip_prob or self.drop_prob or self.garbage_prob)
-
-    def apply(self, frame: bytes) -> bytes:
-        if not self.active:
-            return frame
-        rng = self._rng
-        out = bytearray()
-        if self.garbage_prob and rng.random() < self.garbage_prob:
-            n = rng.randint(1, self.garbage_max)
-            out += rng.randbytes(n)
-            self.counts["garbage_bytes"] += n
-        damaged = False
-        if self.flip_prob or self.drop_prob:
-            body = bytearray(frame)
-            # geometric skipping: one random draw per damaged byte, not per byte
-            for prob, kind in ((self.flip_prob, "flipped"), (self.drop_prob, "dropped")):
-                if not prob:
-                    continue
-                i = _next_hit(rng, prob, -1)
-                hits = []
-                while i < len(body):
-                    hits.append(i)
-                    i = _next_hit(rng, prob, i)
-                if not hits:
-                    continue
-                damaged = True
-                self.counts[kind] += len(hits)
-                if kind == "flipped":
-                    for i in hits:
-                        body[i] ^= rng.randint(1, 255)
-                else:
-                    for i in reversed(hits):
-                        del body[i]
-            out += body
-        else:
-            out += frame
-        if damaged:
-            self.counts["damaged_frames"] += 1
-        return bytes(out)
-
-
-def _next_hit(rng: random.Random, p: float, i: int) -> int:
-    if p >= 1.0:
-        return i + 1
-    u = rng.random()
-    return i + 1 + int(math.log(1.0 - u) / math.log(1.0 - p))
 
 
 class Emulator:
+    """A software MotionNode on a pty or TCP; see the module doc.  Thread-safe; runs its own threads."""
+
     def __init__(
         self,
         source: SampleSource | str = "static",
@@ -269,64 +206,15 @@ class Emulator:
         }
 
     # ------------------------------------------------------------ encoding
-    def _values(self, k: int) -> Sample9:
-        return self.source.sample(k, self.rate_hz)
-
     def encode_sample(self, k: int) -> tuple[bytes, Sample9]:
         """Frame bytes for sample k and the SI values a perfect decoder recovers from them."""
-        v = self._values(k)
-        sensor = list(si_to_sensor(v[0:3], v[3:6], v[6:9]))
-        lim = 1.5 * self.gselect  # the accelerometer saturates a little above its range
-        for i in range(3):
-            sensor[i] = max(-lim, min(lim, sensor[i]))
-        if self.protocol == "legacy-serial":
-            counts = list(sensor_to_raw(sensor))
-            if not self.legacy_inferred_channels:
-                counts[3:9] = [0] * 6  # ORCA documents the accelerometer only ("MotionNode Accel")
-            length = legacy.packet_length_for_version(self.legacy_version)
-            pkt = legacy.LegacyPacket(tuple(counts), 1700)
-            s = raw_to_sensor(counts)
-            a, g, m = sensor_to_si(s)
-            return legacy.encode_packet(pkt, length), (*a, *g, *m)  # type: ignore[return-value]
-        key = self.node_key
-        if self.fmt == "sensor":
-            sensor = list(_F9.unpack(_F9.pack(*sensor)))
-            frame = sdk.encode_frame(sdk.SENSOR_ELEMENT.pack(key, *sensor))
-        elif self.fmt == "raw":
-            rc = sensor_to_raw(sensor)
-            sensor = list(raw_to_sensor(rc))
-            frame = sdk.encode_frame(sdk.RAW_ELEMENT.pack(key, *rc))
-        elif self.fmt == "preview":
-            q = (1.0, 0.0, 0.0, 0.0)
-            la = (sensor[0], sensor[1], sensor[2] - 1.0)
-            vals = (*q, *q, 0.0, 0.0, 0.0, *la)
-            frame = sdk.encode_frame(sdk.PREVIEW_ELEMENT.pack(key, *vals))
-        else:
-            vals_c: list[float] = []
-            t = k / self.rate_hz
-            for c in self.channels:
-                if c == "a":
-                    vals_c += sensor[0:3]
-                elif c == "m":
-                    vals_c += sensor[3:6]
-                elif c == "g":
-                    vals_c += sensor[6:9]
-                elif c == "timestamp":
-                    vals_c.append(t)
-                elif c == "dt":
-                    vals_c.append(1.0 / self.rate_hz)
-                else:
-                    vals_c += [0.0] * sdk.CHANNEL_WIDTH.get(c, 1)
-            vals_c = list(struct.unpack(f"<{len(vals_c)}f", struct.pack(f"<{len(vals_c)}f", *vals_c)))
-            frame = sdk.encode_message(sdk.ConfigurableMessage((sdk.ConfigurableElement(key, tuple(vals_c)),)))
-            sensor = [vals_c[i] for i in range(9)] if self.channels[:3] == ["a", "m", "g"] else sensor
-        a, g, m = sensor_to_si(sensor)
-        return frame, (*a, *g, *m)  # type: ignore[return-value]
+        w = WireFormat(self.protocol, self.fmt, self.node_key, self.gselect, self.legacy_version,
+                       self.legacy_inferred_channels, self.channels)
+        return encode_sample(w, self.source.sample(k, self.rate_hz), k, self.rate_hz)
 
     def handshake(self) -> bytes:
         """What the SDK stream starts with: identity, then the device list (SDK23 mock server)."""
-        return sdk.encode_message(sdk.identity_xml(self.fmt)) + sdk.encode_message(
-            sdk.device_list_xml({self.node_key: "Node"}))
+        return handshake(self.fmt, self.node_key)
 
     # ------------------------------------------------------------ pty
     def _open_pty(self) -> None:
@@ -427,7 +315,7 @@ class Emulator:
             if self.protocol == "legacy-serial":
                 self._legacy_commands()
             else:
-                for payload in _frames(self._rx):
+                for payload in take_frames(self._rx):
                     reply = self._sdk_request(payload)
                     if reply is not None:
                         self._out(sdk.encode_message(reply))
@@ -543,7 +431,7 @@ class Emulator:
             if not data:
                 return
             buf += data
-            for payload in _frames(buf):
+            for payload in take_frames(buf):
                 with self._lock:
                     reply = self.console(payload.decode("utf-8", "replace"))
                 with contextlib.suppress(OSError):
@@ -558,7 +446,7 @@ class Emulator:
                 conn.settimeout(1.0)
                 buf = bytearray()
                 with contextlib.suppress(TimeoutError):
-                    while not (got := _frames(buf)):
+                    while not (got := take_frames(buf)):
                         data = conn.recv(4096)
                         if not data:
                             return
@@ -598,21 +486,6 @@ class Emulator:
         self._threads.append(t)
 
 
-def _frames(buf: bytearray) -> list[bytes]:
-    """Complete framed messages at the start of buf (consumed); a bad length clears the buffer."""
-    out = []
-    while len(buf) >= 4:
-        n = int.from_bytes(buf[:4], "big")
-        if not 0 < n <= sdk.MAX_MESSAGE_LENGTH:
-            buf.clear()
-            break
-        if len(buf) < 4 + n:
-            break
-        out.append(bytes(buf[4:4 + n]))
-        del buf[:4 + n]
-    return out
-
-
 def _listen(host: str, port: int) -> socket.socket:
     s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -621,89 +494,7 @@ def _listen(host: str, port: int) -> socket.socket:
     return s
 
 
-# ---------------------------------------------------------------- command line
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="python -m emulators.motionnode",
-        description="Software MotionNode IMU: streams samples over a pty (stable symlink) or TCP "
-        "(Motion Service ports) in the Motion SDK stream or the legacy direct-serial format, with fault injection.",
-        epilog="Example: python -m emulators.motionnode --source drive --rate 100 --link /tmp/motionnode "
-        "--flip 0.01   then read it with   navd / pyserial at /tmp/motionnode.",
-    )
-    p.add_argument("--source", default="static", help="drive (bundled real drive /imu), static (generated, thesis noise), "
-                   "csv:PATH (drive CSV or neutral imu.csv), mcap:PATH  [static]")
-    p.add_argument("--rate", type=float, default=100.0, help="sample rate in Hz, 50..1000 typical [100]")
-    p.add_argument("--protocol", choices=PROTOCOLS, default="sdk", help="wire format [sdk]")
-    p.add_argument("--format", dest="fmt", choices=sdk.FORMATS, default="sensor", help="SDK service format [sensor]")
-    p.add_argument("--transport", choices=("pty", "tcp"), default="pty", help="pty or tcp (Motion Service) [pty]")
-    p.add_argument("--link", help="stable path of the pty (symlink) [a temp dir]/motionnode")
-    p.add_argument("--host", default="127.0.0.1", help="TCP bind address [127.0.0.1]")
-    p.add_argument("--port", type=int, help="TCP port of the format (default: vendor port, e.g. 32078 sensor; 0 = any)")
-    p.add_argument("--console-port", type=int, default=None, help="TCP Lua console port (vendor: 32075; default off)")
-    p.add_argument("--gselect", type=int, default=8, choices=(2, 8), help="accelerometer range +/- g [8]")
-    p.add_argument("--legacy-version", type=int, default=10, help="legacy firmware version: <6 15-byte, 6-9 16-byte, "
-                   ">=10 21-byte packets [10]")
-    p.add_argument("--legacy-inferred-channels", action="store_true",
-                   help="legacy-serial: also fill magnetometer and gyro counts in the INFERRED layout "
-                   "(without it only the documented accelerometer counts are sent)")
-    p.add_argument("--autostart", action="store_true", help="legacy-serial: stream without waiting for the start command")
-    p.add_argument("--flip", type=float, default=0.0, help="probability per byte of a flipped (replaced) byte")
-    p.add_argument("--drop", type=float, default=0.0, help="probability per byte of a dropped byte")
-    p.add_argument("--garbage", type=float, default=0.0, help="probability per frame of a garbage burst before it")
-    p.add_argument("--garbage-max", type=int, default=64, help="longest garbage burst in bytes [64]")
-    p.add_argument("--stall-every", type=float, default=0.0, help="stall every S seconds (0: never)")
-    p.add_argument("--stall-s", type=float, default=0.5, help="stall length in seconds [0.5]")
-    p.add_argument("--unplug-every", type=float, default=0.0, help="unplug every S seconds (0: never)")
-    p.add_argument("--unplug-s", type=float, default=1.0, help="how long it stays unplugged [1.0]")
-    p.add_argument("--duration", type=float, default=0.0, help="stop after S seconds (0: run until Ctrl-C)")
-    p.add_argument("--seed", type=int, default=1, help="seed for the generated source and the faults [1]")
-    return p
-
-
-def main(argv: list[str] | None = None) -> int:
-    a = _parser().parse_args(argv)
-    try:
-        emu = Emulator(
-            a.source, a.rate, a.protocol,
-            Faults(a.flip, a.drop, a.garbage, a.garbage_max, seed=a.seed),
-            fmt=a.fmt, transport=a.transport, link=a.link, host=a.host, port=a.port, console_port=a.console_port,
-            gselect=a.gselect, legacy_version=a.legacy_version, legacy_inferred_channels=a.legacy_inferred_channels,
-            autostart=True if a.autostart else None, seed=a.seed,
-        )
-        url = emu.start()
-    except (ValueError, OSError) as e:
-        print(f"emulator: {e}", file=sys.stderr)
-        return 2
-    print(f"MotionNode emulator ({a.protocol}/{a.fmt}, {a.rate:g} Hz, source {emu.source.name}) at {url}", flush=True)
-    if emu.console_port:
-        print(f"console (Lua) at socket://{a.host}:{emu.console_port}", flush=True)
-    t_start = time.monotonic()
-    next_stall = t_start + a.stall_every if a.stall_every else float("inf")
-    next_unplug = t_start + a.unplug_every if a.unplug_every else float("inf")
-    replug_at = float("inf")
-    try:
-        while not a.duration or time.monotonic() - t_start < a.duration:
-            now = time.monotonic()
-            if now >= next_stall:
-                emu.stall(a.stall_s)
-                next_stall += a.stall_every
-            if now >= next_unplug:
-                emu.unplug()
-                print("unplugged", flush=True)
-                replug_at = now + a.unplug_s
-                next_unplug += a.unplug_every
-            if now >= replug_at:
-                emu.replug()
-                print("replugged", flush=True)
-                replug_at = float("inf")
-            time.sleep(0.02)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        emu.stop()
-    print(" ".join(f"{k}={v}" for k, v in emu.stats().items()), flush=True)
-    return 0
-
-
 if __name__ == "__main__":
+    from emulators.motionnode_cli import main
+
     sys.exit(main())

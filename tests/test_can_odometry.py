@@ -23,7 +23,7 @@ from drivers.can_odometry import (
     encode_frames,
     load_dbc,
 )
-from emulators.can import CanEmulator
+from emulators.can import Emulator
 from navd import config as navd_config
 from navd.cli import main
 from navd.importers.can_log import import_can
@@ -125,7 +125,7 @@ def test_virtual_bus_100hz_with_bus_errors() -> None:
     import can
 
     spec = WheelSpec()
-    emu = CanEmulator(DBC, [(0.0, 10.0), (10.0, 15.0)], spec, channel="navd-test-can", rate_hz=100.0,
+    emu = Emulator(DBC, [(0.0, 10.0), (10.0, 15.0)], spec, channel="navd-test-can", rate_hz=100.0,
                       scale_error=0.0, noise_mps=0.0, error_frame_rate=0.05, bad_dlc_rate=0.05, seed=3)
     opened = {"n": 0}
 
@@ -194,8 +194,8 @@ def test_virtual_bus_100hz_with_bus_errors() -> None:
 def test_emulator_scale_error_and_noise_are_seeded() -> None:
     spec = WheelSpec()
     wheel = WheelSpeedDecoder(load_dbc(DBC), spec)
-    a = CanEmulator(DBC, [(0.0, 20.0), (5.0, 20.0)], spec, scale_error=0.02, noise_mps=0.05, seed=7)
-    b = CanEmulator(DBC, [(0.0, 20.0), (5.0, 20.0)], spec, scale_error=0.02, noise_mps=0.05, seed=7)
+    a = Emulator(DBC, [(0.0, 20.0), (5.0, 20.0)], spec, scale_error=0.02, noise_mps=0.05, seed=7)
+    b = Emulator(DBC, [(0.0, 20.0), (5.0, 20.0)], spec, scale_error=0.02, noise_mps=0.05, seed=7)
     assert a.scales == b.scales and any(abs(k - 1.0) > 0.002 for k in a.scales)
     ws = [wheel.decode(a.frame_data(i / 100), i / 100) for i in range(400)]
     mean = np.mean([w.wheel_mps for w in ws], axis=0)

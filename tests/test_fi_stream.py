@@ -1,20 +1,47 @@
-"""Property tests of the MotionNode stream decoders (firmware_interface): robustness and framing."""
+"""Property tests of the MotionNode stream decoders (firmware_interface): robustness and framing.
+
+Standard library + pytest only (the codec's tests need nothing else): the examples are drawn
+from seeded ``random.Random`` generators, so every run checks the same cases and a failing
+example is named by its seed.
+"""
 
 from __future__ import annotations
 
 import os
+import random
 import struct
-
-from hypothesis import HealthCheck, assume, given, settings
-from hypothesis import strategies as st
+from collections.abc import Iterator
 
 from firmware_interface import legacy, sdk
 from firmware_interface.sdk_stream import Dropped, SdkStreamDecoder
 
-# NAVD_HYPOTHESIS_EXAMPLES=2000 for a longer hunt; the default keeps the suite fast
-FAST = settings(max_examples=int(os.environ.get("NAVD_HYPOTHESIS_EXAMPLES", "150")), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# NAVD_PROPERTY_EXAMPLES=2000 for a longer hunt; the default keeps the suite fast
+EXAMPLES = int(os.environ.get("NAVD_PROPERTY_EXAMPLES", "150"))
+_SPECIAL_F32 = (0.0, -0.0, 1.0, -1.0, 1e-45, -1e-45, 1.17549435e-38, 3.4028235e38, -3.4028235e38)
 
-floats9 = st.lists(st.floats(width=32, allow_nan=False, allow_infinity=False), min_size=9, max_size=9)
+
+def examples(name: str) -> Iterator[random.Random]:
+    """EXAMPLES seeded generators; the seed of a failing one is ``f"{name}-{i}"``."""
+    for i in range(EXAMPLES):
+        yield random.Random(f"{name}-{i}")
+
+
+def float32(rng: random.Random) -> float:
+    """A finite float32: a special value or uniformly random bits."""
+    if rng.random() < 0.1:
+        return rng.choice(_SPECIAL_F32)
+    while True:
+        v: float = struct.unpack("<f", rng.randbytes(4))[0]
+        if v == v and abs(v) != float("inf"):
+            return v
+
+
+def floats9(rng: random.Random) -> list[float]:
+    return [float32(rng) for _ in range(9)]
+
+
+def binary(rng: random.Random, max_size: int, min_size: int = 0) -> bytes:
+    return rng.randbytes(rng.randint(min_size, max_size))
 
 
 def sensor_frame(key: int, values: list[float]) -> bytes:
@@ -38,9 +65,12 @@ def frame_bytes(msg: sdk.Message) -> bytes:
     return sdk.encode_message(msg)
 
 
-@FAST
-@given(st.binary(max_size=3000))
-def test_any_bytes_never_raise_and_bytes_are_accounted(data: bytes) -> None:
+def test_any_bytes_never_raise_and_bytes_are_accounted() -> None:
+    for rng in examples("bytes"):
+        check_bytes_accounted(binary(rng, 3000))
+
+
+def check_bytes_accounted(data: bytes) -> None:
     for fmt in sdk.FORMATS:
         out, d = decode_all([data], fmt)
         c = d.counters()
@@ -49,9 +79,12 @@ def test_any_bytes_never_raise_and_bytes_are_accounted(data: bytes) -> None:
         assert d.buffered == 0  # flush leaves nothing behind
 
 
-@FAST
-@given(st.lists(st.binary(max_size=200), max_size=20))
-def test_any_chunks_never_raise(chunks: list[bytes]) -> None:
+def test_any_chunks_never_raise() -> None:
+    for rng in examples("chunks"):
+        check_chunks([binary(rng, 200) for _ in range(rng.randint(0, 20))])
+
+
+def check_chunks(chunks: list[bytes]) -> None:
     d = SdkStreamDecoder("configurable")
     for c in chunks:
         d.feed(c)
@@ -76,13 +109,17 @@ def _near_header(buf: bytes, p: int, hdr: bytes) -> bool:
     return w[4:9] == b"<?xml"
 
 
-@FAST
-@given(
-    st.lists(floats9, min_size=3, max_size=25),
-    st.lists(st.tuples(st.integers(0, 10_000), st.integers(0, 10_000), st.binary(min_size=1, max_size=60)), max_size=6),
-    st.integers(1, 50),
-)
-def test_untouched_frames_survive_garbage(values: list[list[float]], inserts: list[tuple[int, int, bytes]], chunk: int) -> None:
+def test_untouched_frames_survive_garbage() -> None:
+    checked = 0
+    for rng in examples("garbage"):
+        values = [floats9(rng) for _ in range(rng.randint(3, 25))]
+        inserts = [(rng.randint(0, 10_000), rng.randint(0, 10_000), binary(rng, 60, 1))
+                   for _ in range(rng.randint(0, 6))]
+        checked += check_untouched_frames(values, inserts, rng.randint(1, 50))
+    assert checked > EXAMPLES // 2  # most examples are not skipped as header imitations
+
+
+def check_untouched_frames(values: list[list[float]], inserts: list[tuple[int, int, bytes]], chunk: int) -> bool:
     frames = [sensor_frame(1, v) for v in values]
     hdr = frames[0][:8]
     # garbage goes between frames (offset 0) or inside one (offset > 0)
@@ -116,8 +153,8 @@ def test_untouched_frames_survive_garbage(values: list[list[float]], inserts: li
     frame_starts = {s for s in starts if s is not None}
     for a, b in regions:
         for p in range(max(0, a - 8), min(len(stream), b + 1)):
-            if p not in frame_starts:
-                assume(not _near_header(stream, p, hdr))
+            if p not in frame_starts and _near_header(stream, p, hdr):
+                return False
     out, d = decode_all([stream[i:i + chunk] for i in range(0, len(stream), chunk)])
     got = [frame_bytes(m) for m in messages(out)]
     want = [f for i, f in enumerate(frames) if i not in touched]
@@ -128,11 +165,15 @@ def test_untouched_frames_survive_garbage(values: list[list[float]], inserts: li
     if c["bytes_dropped"]:
         assert c["resyncs"] >= 1 and c["bad_frames"] >= 1
         assert any(isinstance(i, Dropped) for i in out)
+    return True
 
 
-@FAST
-@given(st.lists(floats9, min_size=1, max_size=20), st.integers(0, 3))
-def test_whole_bytewise_and_concatenated_feeding_agree(values: list[list[float]], n_xml: int) -> None:
+def test_whole_bytewise_and_concatenated_feeding_agree() -> None:
+    for rng in examples("feeding"):
+        check_feeding([floats9(rng) for _ in range(rng.randint(1, 20))], rng.randint(0, 3))
+
+
+def check_feeding(values: list[list[float]], n_xml: int) -> None:
     frames = [sdk.encode_message(sdk.identity_xml("sensor"))] * n_xml + [sensor_frame(1, v) for v in values]
     whole, _ = decode_all(frames)
     bytewise, _ = decode_all([bytes([b]) for f in frames for b in f])
@@ -210,13 +251,13 @@ def test_device_list_keys_and_xml() -> None:
 
 
 # ------------------------------------------------------------------ legacy
-counts9 = st.lists(st.integers(0, 4095), min_size=9, max_size=9)
+def test_legacy_stream() -> None:
+    for rng in examples("legacy"):
+        counts = [[rng.randint(0, 4095) for _ in range(9)] for _ in range(rng.randint(4, 30))]
+        check_legacy(counts, rng.choice(legacy.PACKET_LENGTHS), binary(rng, 40), rng.randint(1, 23))
 
 
-@FAST
-@given(st.lists(counts9, min_size=4, max_size=30), st.sampled_from(legacy.PACKET_LENGTHS), st.binary(max_size=40),
-       st.integers(1, 23))
-def test_legacy_stream(counts: list[list[int]], length: int, garbage: bytes, chunk: int) -> None:
+def check_legacy(counts: list[list[int]], length: int, garbage: bytes, chunk: int) -> None:
     pkts = [legacy.LegacyPacket(tuple(c), 1234 if length != 15 else None) for c in counts]
     frames = [legacy.encode_packet(p, length) for p in pkts]
     for p, f in zip(pkts, frames, strict=True):
@@ -228,7 +269,8 @@ def test_legacy_stream(counts: list[list[int]], length: int, garbage: bytes, chu
     assert [o for o in out if not isinstance(o, int)] == pkts
     # garbage in the middle: lock within three packets, everything after in order (data bytes
     # equal to the sync byte can fake a lock; with one sync byte and no checksum nothing prevents that)
-    assume(all(legacy.SYNC not in f[1:] for f in frames) and legacy.SYNC not in garbage)
+    if not (all(legacy.SYNC not in f[1:] for f in frames) and legacy.SYNC not in garbage):
+        return
     h = len(pkts) // 2
     stream2 = b"".join(frames[:h]) + garbage + b"".join(frames[h:])
     d2 = legacy.LegacyStreamDecoder(length)

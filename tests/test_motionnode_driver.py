@@ -13,8 +13,7 @@ from typing import Any
 import pytest
 import serial
 
-from drivers.base import RawChunk
-from drivers.base import Backoff
+from drivers.base import Backoff, RawChunk
 from drivers.motionnode import MotionNodeDriver, driver_from_config
 from drivers.motionnode_decoder import MotionNodeDecoder
 from emulators.motionnode import Emulator, Faults

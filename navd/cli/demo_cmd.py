@@ -25,11 +25,15 @@ import tempfile
 import time
 from collections import Counter
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from navd import config as cfgmod
 from navd.model import topics
 from navd.model.errors import UsageError
+
+if TYPE_CHECKING:  # the emulators are imported when the demo runs, not with the CLI
+    from emulators import can as can_emulator
+    from emulators import motionnode as imu_emulator
 
 log = logging.getLogger("navd.demo")
 
@@ -118,7 +122,8 @@ def can_channel() -> str:
 
 
 class Devices:
-    """The emulated IMU and GNSS receiver on ptys, started together so their times line up."""
+    """The emulated IMU and GNSS receiver on ptys (and CAN wheel speeds on a python-can virtual bus),
+    started together so their times line up."""
 
     def __init__(self, drive: Path, speed: float, imu_rate_hz: float, start_at_s: float, tmpdir: Path,
                  can: bool = False) -> None:
@@ -133,22 +138,23 @@ class Devices:
                 break
         # the NMEA emulator counts from the first fix, the IMU one from the first IMU sample
         gnss_offset = first.get(topics.IMU, 0.0) - first.get(topics.GNSS_FIX, 0.0)
-        self.imu = make_imu_emulator(drive, tmpdir / "imu", imu_rate_hz * speed, start_at_s, speed)
+        self.imu: imu_emulator.Emulator = make_imu_emulator(drive, tmpdir / "imu", imu_rate_hz * speed,
+                                                             start_at_s, speed)
         self.gnss = nmea_emulator.Emulator(source=drive, link=tmpdir / "gnss", speed=speed, loop=True,
                                            start_at_s=max(0.0, gnss_offset + start_at_s))
-        self.can: Any = None
+        self.can: can_emulator.Emulator | None = None
         if can:
-            from emulators.can import DEMO_DBC, CanEmulator, speed_profile_from_recording
+            from emulators import can as can_emulator
 
             off = gnss_offset + start_at_s
-            profile = [(t - off, v) for t, v in speed_profile_from_recording(drive) if t >= off]
-            self.can = CanEmulator(DEMO_DBC, profile, channel=can_channel(), speed=speed, scale_error=0.01,
-                                   noise_mps=0.02)
+            profile = [(t - off, v) for t, v in can_emulator.speed_profile_from_recording(drive) if t >= off]
+            self.can = can_emulator.Emulator(can_emulator.DEMO_DBC, profile, channel=can_channel(), speed=speed,
+                                             scale_error=0.01, noise_mps=0.02)
 
     def start(self) -> tuple[str, str]:
         if self.can is not None:
             self.can.start()
-        return str(self.imu.start()), self.gnss.start()
+        return self.imu.start(), self.gnss.start()
 
     def stop(self) -> None:
         for dev in (self.imu, self.gnss, self.can):
@@ -160,32 +166,28 @@ class Devices:
                 log.warning("stopping emulator: %s", e)
 
     def counts(self) -> dict[str, Any]:
-        out = {"imu_samples_sent": imu_sent(self.imu), "gnss_epochs_sent": self.gnss.epochs_sent,
+        out = {"imu_samples_sent": self.imu.samples_sent, "gnss_epochs_sent": self.gnss.epochs_sent,
                "gnss_lines_sent": self.gnss.lines_sent}
         if self.can is not None:
             out["can_frames_sent"] = self.can.sent
         return out
 
 
-def make_imu_emulator(drive: Path, link: Path, rate_hz: float, start_at_s: float, speed: float) -> Any:
+def make_imu_emulator(drive: Path, link: Path, rate_hz: float, start_at_s: float, speed: float) -> imu_emulator.Emulator:
     """The MotionNode emulator playing the drive's IMU samples (Motion SDK stream over a pty).
 
     It streams once the driver has configured it (``node.start()``), so every
     sample it sends is one the driver can read.  ``speed`` compresses the
     drive's time (the IMU then really measures a faster drive: for quick looks).
     """
-    from emulators import motionnode as emulator
+    from emulators import motionnode as imu_emulator
     from emulators.imu_sources import RecordedSource
 
     full = RecordedSource.from_mcap(drive)
     t0 = full.t_s[0] + start_at_s
     i0 = next((i for i, t in enumerate(full.t_s) if t >= t0), 0)
     src = RecordedSource(f"{full.name}@{start_at_s:g}s", [(t - t0) / speed for t in full.t_s[i0:]], full.values[i0:])
-    return emulator.Emulator(src, rate_hz=rate_hz, protocol="sdk", link=link, autostart=False)
-
-
-def imu_sent(emu: Any) -> int:
-    return int(emu.samples_sent)
+    return imu_emulator.Emulator(src, rate_hz=rate_hz, protocol="sdk", link=link, autostart=False)
 
 
 def format_status(s: dict[str, Any]) -> str:
