@@ -12,8 +12,9 @@ from __future__ import annotations
 import argparse
 import time
 
-from drivers.motionnode import MotionNodeDecoder
-from emulators.motionnode import Emulator, Faults
+from drivers.motionnode_decoder import MotionNodeDecoder
+from emulators.byte_faults import Faults
+from emulators.motionnode import Emulator
 from firmware_interface import legacy, sdk
 from firmware_interface.sdk_stream import SdkStreamDecoder
 

@@ -12,8 +12,9 @@ from __future__ import annotations
 import argparse
 import math
 
-from drivers.motionnode import MotionNodeDecoder
-from emulators.motionnode import Emulator, Faults
+from drivers.motionnode_decoder import MotionNodeDecoder
+from emulators.byte_faults import Faults
+from emulators.motionnode import Emulator
 
 SIGMA = [0.01, 0.0095, 0.01, *(math.radians(n / 60 * 10) for n in (1.94, 2.71, 2.16)), 0.2, 0.2, 0.2]
 

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from drivers.can_odometry import CanOdometryDecoder, WheelSpec, WheelSpeedDecoder, load_dbc
-from drivers.nmea import NmeaDecoder
+from drivers.nmea_decoder import NmeaDecoder
 from emulators.nmea import epochs_from_fixes, fixes_from_recording
 from navd.importers.can_log import comma_frames
 

@@ -44,6 +44,7 @@ log = logging.getLogger(__name__)
 
 HEADER = struct.Struct("<dIBBBB")
 F_EXTENDED, F_REMOTE, F_ERROR, F_FD, F_BRS, F_ESI = 1, 2, 4, 8, 16, 32
+MAX_BATCH = 256  # frames per read at most
 UNIT_TO_MPS = {"km/h": 1 / 3.6, "m/s": 1.0, "mph": 0.44704}
 
 
@@ -314,10 +315,25 @@ class CanOdometryDriver(DeviceDriver[Any]):
         return can.Bus(**kw)
 
     async def read(self, conn: Any, timeout_s: float) -> Chunk | None:
-        msgs = await asyncio.get_running_loop().run_in_executor(None, _recv_batch, conn, timeout_s)
+        t, msgs = await asyncio.get_running_loop().run_in_executor(None, self._recv_batch, conn, timeout_s)
         if not msgs:
             return None
-        return self.clock(), encode_frames(frame_from_message(m) for m in msgs)
+        return t, encode_frames(frame_from_message(m) for m in msgs)
+
+    def _recv_batch(self, bus: Any, timeout: float) -> tuple[float, list[Any]]:
+        """(arrival time [s], frames): block up to ``timeout`` for one frame, then take what else is queued
+        (bounded); stamped in the reading thread, so a busy event loop does not delay the stamp."""
+        first = bus.recv(timeout=timeout)
+        if first is None:
+            return 0.0, []
+        t = self.clock()
+        out = [first]
+        while len(out) < MAX_BATCH:
+            m = bus.recv(timeout=0)
+            if m is None:
+                break
+            out.append(m)
+        return t, out
 
     def close(self, conn: Any) -> None:
         conn.shutdown()
@@ -334,17 +350,3 @@ def driver_from_config(config: Config | CanConfig, **kw: Any) -> CanOdometryDriv
     can = _can_section(config)
     return CanOdometryDriver(decoder_from_config(can), can.interface, can.channel, can.bitrate,
                              silent_timeout_s=can.silent_timeout_s, **kw)
-
-
-def _recv_batch(bus: Any, timeout: float) -> list[Any]:
-    """Block up to ``timeout`` for one frame, then take whatever else is queued (bounded)."""
-    first = bus.recv(timeout=timeout)
-    if first is None:
-        return []
-    out = [first]
-    while len(out) < 256:
-        m = bus.recv(timeout=0)
-        if m is None:
-            break
-        out.append(m)
-    return out

@@ -9,6 +9,7 @@ from typing import Any
 import cantools
 import numpy as np
 import pytest
+from driver_waits import until
 
 from drivers.base import Backoff, RawChunk
 from drivers.can_odometry import (
@@ -160,13 +161,14 @@ def test_virtual_bus_100hz_with_bus_errors() -> None:
 
     async def scenario() -> None:
         task = asyncio.create_task(drv.run(emit))
-        await asyncio.sleep(0.2)  # driver connects first (virtual bus delivers only to open buses)
+        await until(lambda: drv.c["connects"] == 1, "the open")  # virtual bus delivers only to open buses
         emu.start()
-        await asyncio.sleep(1.2)
+        await until(lambda: drv.c["read_errors"] == 1 and drv.c["connects"] == 2 and len(got) > 80,
+                    "the injected bus error, the reconnect and 80 samples")
         emu.silence(0.8)
-        await asyncio.sleep(0.6)
+        await until(lambda: drv.state() != "ok", "the silence")
         states.append(drv.state())
-        await asyncio.sleep(0.8)
+        await until(lambda: drv.state() == "ok", "wheel speeds again")
         states.append(drv.state())
         task.cancel()
         with pytest.raises(asyncio.CancelledError):
@@ -180,7 +182,7 @@ def test_virtual_bus_100hz_with_bus_errors() -> None:
     assert c["read_errors"] == 1 and c["connects"] == 2
     assert c["error_frames"] > 0 and c["decode_errors"] > 0
     assert c["silent_periods"] >= 1 and states == ["silent", "ok"]
-    assert len(got) > 80  # ~1.9 s of 100 Hz minus faults, reconnect and silence
+    assert drv.transitions[-1][1] == "disconnected" and "error" in [s for _, s in drv.transitions]
     assert all(isinstance(r.data, bytes) and r.topic == "/raw/can" for r in raw)
     for w in got:  # the profile is 10..15 m/s, no scale error or noise here
         assert w.speed_mps is not None

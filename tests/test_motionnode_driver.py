@@ -6,17 +6,20 @@ import asyncio
 import contextlib
 import math
 import statistics
+import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from typing import Any
 
 import pytest
 import serial
+from driver_waits import until
 
 from drivers.base import Backoff, RawChunk
 from drivers.motionnode import MotionNodeDriver, driver_from_config
 from drivers.motionnode_decoder import MotionNodeDecoder
-from emulators.motionnode import Emulator, Faults
+from emulators.byte_faults import Faults
+from emulators.motionnode import Emulator
 from navd.config import Config
 from navd.model.samples import ImuSample
 
@@ -26,7 +29,11 @@ SIGMA = [0.06 / 60 * 10, 0.057 / 60 * 10, 0.06 / 60 * 10,
          *(math.radians(n / 60 * 10) for n in (1.94, 2.71, 2.16)), 0.2, 0.2, 0.2]
 
 
-def run_driver(emu: Emulator, driver: MotionNodeDriver, script: Callable[[Emulator], Any]) -> tuple[list[ImuSample], list[RawChunk]]:
+Script = Callable[[Emulator, list[ImuSample]], Awaitable[None]]
+
+
+def run_driver(emu: Emulator, driver: MotionNodeDriver, script: Script) -> tuple[list[ImuSample], list[RawChunk]]:
+    """Run the driver while ``script`` waits for what it needs (events, never bare sleeps)."""
     samples: list[ImuSample] = []
     chunks: list[RawChunk] = []
 
@@ -36,7 +43,7 @@ def run_driver(emu: Emulator, driver: MotionNodeDriver, script: Callable[[Emulat
     async def main() -> None:
         task = asyncio.create_task(driver.run(emit))
         try:
-            await script(emu)
+            await script(emu, samples)
         finally:
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
@@ -90,8 +97,8 @@ def test_clean_stream_count_and_timestamp_jitter(static_emu: Any) -> None:
     emu = static_emu()
     drv = MotionNodeDriver(emu.url, "sdk", RATE)
 
-    async def script(e: Emulator) -> None:
-        await asyncio.sleep(3.5)
+    async def script(e: Emulator, got: list[ImuSample]) -> None:  # 3 s of samples after the first 20
+        await until(lambda: len(got) > 20 and got[-1].t > got[20].t + 3.05, "3 s of samples")
 
     samples, chunks = run_driver(emu, drv, script)
     ts = [s.t for s in samples]
@@ -134,8 +141,8 @@ def test_flipped_bytes_arrival_and_plausibility(static_emu: Any) -> None:
     emu = static_emu(faults=Faults(flip_prob=0.01, seed=11))
     drv = MotionNodeDriver(emu.url, "sdk", RATE)
 
-    async def script(e: Emulator) -> None:
-        await asyncio.sleep(3.5)
+    async def script(e: Emulator, got: list[ImuSample]) -> None:
+        await until(lambda: len(got) >= 330, "330 samples")
 
     samples, _ = run_driver(emu, drv, script)
     history = dict(emu.history or [])
@@ -184,22 +191,24 @@ def test_unplug_replug_survived_with_gap_reported(static_emu: Any) -> None:
     drv = MotionNodeDriver(emu.url, "sdk", RATE, backoff=Backoff(0.05, 0.2))
     marks: dict[str, float] = {}
 
-    async def script(e: Emulator) -> None:
-        await asyncio.sleep(1.2)
+    async def script(e: Emulator, got: list[ImuSample]) -> None:
+        await until(lambda: len(got) >= 100, "100 samples")
         marks["sent_before"] = e.samples_sent
         e.unplug()
-        await asyncio.sleep(0.1)
-        marks["state"] = 1.0 if drv.state() == "disconnected" else 0.0
-        await asyncio.sleep(0.6)
+        t_unplug = time.monotonic()
+        await until(lambda: drv.state() == "disconnected", "the disconnect")
+        await asyncio.sleep(0.6)  # the outage (a lower bound: asserted from the measured length below)
         e.replug()
-        await asyncio.sleep(1.5)
+        marks["outage_s"] = time.monotonic() - t_unplug
+        n = len(got)
+        await until(lambda: drv.counters()["reconnects"] == 1 and len(got) > n + 100, "100 samples after the replug")
 
     samples, _ = run_driver(emu, drv, script)
     c = drv.counters()
-    assert marks["state"] == 1.0
     assert c["reconnects"] == 1 and len(drv.gap_log) == 1
     lost_at, back_at = drv.gap_log[0]
-    assert 0.6 < back_at - lost_at < 1.5
+    outage = marks["outage_s"]
+    assert outage - 0.2 < back_at - lost_at < outage + 1.0  # reopened within a backoff step of the replug
     # every sample sent before the unplug was delivered (the held ones flushed at the disconnect)
     history = dict(emu.history or [])
     off = seq_offset(samples, history)
@@ -210,7 +219,7 @@ def test_unplug_replug_survived_with_gap_reported(static_emu: Any) -> None:
     assert len(jumps) == 1
     a, b = jumps[0]
     assert b.t - a.t == pytest.approx((b.seq - a.seq) / RATE, abs=0.03)
-    assert 0.6 < b.t - a.t < 1.6
+    assert outage - 0.2 < b.t - a.t < outage + 1.0
     assert c["missing_samples"] == b.seq - a.seq - 1
     assert [s.t for s in samples] == sorted(s.t for s in samples)
 
@@ -231,8 +240,8 @@ def test_tcp_motion_service_with_console() -> None:
     try:
         drv = MotionNodeDriver(url, "sdk", 200.0, console_url=f"socket://127.0.0.1:{emu.console_port}", accel_range_g=2)
 
-        async def script(e: Emulator) -> None:
-            await asyncio.sleep(1.5)
+        async def script(e: Emulator, got: list[ImuSample]) -> None:
+            await until(lambda: len(got) > 150, "150 samples")
 
         samples, chunks = run_driver(emu, drv, script)
     finally:
@@ -250,8 +259,8 @@ def test_configurable_format_uses_the_device_clock(static_emu: Any) -> None:
     emu = static_emu(fmt="configurable")
     drv = MotionNodeDriver(emu.url, "sdk", RATE, fmt="configurable")
 
-    async def script(e: Emulator) -> None:
-        await asyncio.sleep(1.5)
+    async def script(e: Emulator, got: list[ImuSample]) -> None:
+        await until(lambda: len(got) > 100, "100 samples")
 
     samples, _ = run_driver(emu, drv, script)
     assert emu.channels == ["a", "m", "g", "timestamp"]
@@ -268,8 +277,8 @@ def test_legacy_serial_handshake_and_packets(inferred: bool) -> None:
     try:
         drv = MotionNodeDriver(emu.url, "legacy-serial", RATE, legacy_inferred_channels=inferred)
 
-        async def script(e: Emulator) -> None:
-            await asyncio.sleep(1.5)
+        async def script(e: Emulator, got: list[ImuSample]) -> None:
+            await until(lambda: len(got) > 80, "80 samples")
 
         samples, _ = run_driver(emu, drv, script)
     finally:

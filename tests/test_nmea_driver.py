@@ -6,7 +6,10 @@ import asyncio
 import contextlib
 import subprocess
 import sys
+import time
 from pathlib import Path
+
+from driver_waits import until
 
 from drivers.base import Backoff, RawChunk
 from drivers.nmea import NmeaDecoder, NmeaDriver
@@ -33,14 +36,14 @@ def test_emulator_pty_driver_unplug_replug(tmp_path: Path) -> None:
     async def scenario() -> None:
         emu.start()
         task = asyncio.create_task(drv.run(emit))
-        await asyncio.sleep(1.0)
+        await until(lambda: len(got) > 5, "fixes")
         states.append(drv.state())
         n_before = len(got)
         emu.unplug()
-        await asyncio.sleep(0.5)
+        await until(lambda: drv.state() != "ok", "the disconnect")
         states.append(drv.state())
         emu.replug()
-        await asyncio.sleep(1.2)
+        await until(lambda: drv.c["connects"] >= 2 and len(got) > n_before + 5, "fixes after the replug")
         states.append(drv.state())
         task.cancel()
         with contextlib.suppress(asyncio.CancelledError):
@@ -63,12 +66,12 @@ def test_emulator_pty_driver_unplug_replug(tmp_path: Path) -> None:
             if f.alt_m is not None:  # null when the GGA was among the dropped bad-checksum lines
                 assert abs(f.alt_m - (src.alt_m or 0)) < 0.001
         assert f.t_host is not None and f.latency_s is not None and f.latency_s >= 0
-    # replay: the raw chunks through a fresh decoder give the same fixes (except at the unplug,
-    # where the live driver flushed the open epoch)
+    # replay: the raw chunks through a fresh decoder, flushing at each flush marker (an empty chunk),
+    # give the very same fixes
     dec = NmeaDecoder()
-    replayed = [f for r in raw for f in dec.feed(r.data, r.t_ns / 1e9)]
-    live_t = {f.t_utc for f in got}
-    assert len({f.t_utc for f in replayed} & live_t) >= len(live_t) - 2
+    replayed = [f for r in raw for f in (dec.feed(r.data, r.t_ns / 1e9) if r.data else dec.flush(r.t_ns / 1e9))]
+    assert sum(1 for r in raw if not r.data) == 2  # the unplug and the cancel
+    assert replayed == got
 
 
 def test_emulator_cli_help() -> None:
@@ -87,9 +90,9 @@ def test_emulator_plays_gpsd_log_with_silence(tmp_path: Path) -> None:
     async def scenario() -> str:
         emu.start()
         task = asyncio.create_task(drv.run(lambda x: got.append(x) if isinstance(x, GnssFix) else None))
-        await asyncio.sleep(0.2)
+        await until(lambda: len(got) >= 3, "three fixes")
         emu.silence(5.0)
-        await asyncio.sleep(0.4)
+        await until(lambda: drv.state() != "ok", "the silence")
         st = drv.state()
         task.cancel()
         with contextlib.suppress(asyncio.CancelledError):
@@ -116,11 +119,13 @@ def test_optional_receiver_configuration_is_sent(tmp_path: Path) -> None:
         nonlocal received
         emu.start()
         task = asyncio.create_task(drv.run(lambda x: None))
-        await asyncio.sleep(0.5)
+        await until(lambda: drv.c["connects"] == 1, "the open")
         master = emu._master
         assert master is not None
-        while select.select([master], [], [], 0.1)[0]:
-            received += os.read(master, 1024)
+        deadline = time.monotonic() + 20.0
+        while b"\r\n" not in received and time.monotonic() < deadline:  # what the open wrote
+            if select.select([master], [], [], 0.1)[0]:
+                received += os.read(master, 1024)
         task.cancel()
         with contextlib.suppress(asyncio.CancelledError):
             await task
