@@ -48,7 +48,7 @@ from typing import Any
 
 from emulators.byte_faults import Faults
 from emulators.imu_sources import Sample9, SampleSource, make_source
-from emulators.motionnode_wire import WireFormat, encode_sample, handshake, take_frames
+from emulators.motionnode_wire import WireFormat, encode_sample, handshake, legacy_serial_number, take_frames
 from firmware_interface import legacy, sdk
 from firmware_interface.commands import ConsoleReply, encode_console_reply
 
@@ -345,9 +345,7 @@ class Emulator:
 
     @property
     def serial_number(self) -> str:
-        """Encodes the firmware version the way ORCA reads it (index 3 digit, index 7 >= 1 -> v10)."""
-        v = self.legacy_version
-        return "mn09000" + "1" if v >= 10 else f"mn0{v}0000"
+        return legacy_serial_number(self.legacy_version)
 
     def _sdk_request(self, payload: bytes) -> sdk.XmlMessage | None:
         """A framed message from the client: Configurable channel request (XML) or a Lua chunk."""

@@ -82,6 +82,11 @@ def encode_sample(w: WireFormat, v: Sample9, k: int, rate_hz: float) -> tuple[by
     return frame, (*a, *g, *m)
 
 
+def legacy_serial_number(version: int) -> str:
+    """A serial number encoding the firmware version the way ORCA reads it (index 3 digit, index 7 >= 1 -> v10)."""
+    return "mn09000" + "1" if version >= 10 else f"mn0{version}0000"
+
+
 def handshake(fmt: str, node_key: int) -> bytes:
     """What the SDK stream starts with: identity, then the device list (SDK23 mock server)."""
     return sdk.encode_message(sdk.identity_xml(fmt)) + sdk.encode_message(sdk.device_list_xml({node_key: "Node"}))
