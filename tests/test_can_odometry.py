@@ -9,8 +9,9 @@ from typing import Any
 import cantools
 import numpy as np
 import pytest
+from driver_waits import until
 
-from drivers.base import RawChunk
+from drivers.base import Backoff, RawChunk
 from drivers.can_odometry import (
     CanOdometryDecoder,
     CanOdometryDriver,
@@ -19,10 +20,11 @@ from drivers.can_odometry import (
     WheelSpec,
     WheelSpeedDecoder,
     decode_frames,
+    driver_from_config,
     encode_frames,
     load_dbc,
 )
-from emulators.can import CanEmulator
+from emulators.can import Emulator
 from navd import config as navd_config
 from navd.cli import main
 from navd.importers.can_log import import_can
@@ -79,7 +81,7 @@ def test_2018_dbc_gives_clear_error(tmp_path: Path, capsys: pytest.CaptureFixtur
     # the daemon's start-up path: a ConfigError (exit 2 in the CLI) naming the file and the line
     cfg = navd_config.from_dict({"can": {"enabled": True, "dbc": str(DBC_2018)}})
     with pytest.raises(navd_config.ConfigError, match=r"f70b8dc\.dbc: line 4"):
-        CanOdometryDriver.from_config(cfg.can)
+        driver_from_config(cfg.can)
     with pytest.raises(DbcError, match="cannot read DBC"):
         load_dbc(tmp_path / "missing.dbc")
     with pytest.raises(DbcError, match="no signal WHEEL_SPEED_XX"):
@@ -124,7 +126,7 @@ def test_virtual_bus_100hz_with_bus_errors() -> None:
     import can
 
     spec = WheelSpec()
-    emu = CanEmulator(DBC, [(0.0, 10.0), (10.0, 15.0)], spec, channel="navd-test-can", rate_hz=100.0,
+    emu = Emulator(DBC, [(0.0, 10.0), (10.0, 15.0)], spec, channel="navd-test-can", rate_hz=100.0,
                       scale_error=0.0, noise_mps=0.0, error_frame_rate=0.05, bad_dlc_rate=0.05, seed=3)
     opened = {"n": 0}
 
@@ -146,7 +148,7 @@ def test_virtual_bus_100hz_with_bus_errors() -> None:
             self.bus.shutdown()
 
     dec = CanOdometryDecoder(WheelSpeedDecoder(load_dbc(DBC), spec))
-    drv = CanOdometryDriver(dec, silent_timeout_s=0.3, backoff_s=(0.05, 0.2), bus_factory=FlakyBus)
+    drv = CanOdometryDriver(dec, silent_timeout_s=0.3, backoff=Backoff(0.05, 0.2), bus_factory=FlakyBus)
     got: list[WheelSpeed] = []
     raw: list[RawChunk] = []
     states: list[str] = []
@@ -159,13 +161,14 @@ def test_virtual_bus_100hz_with_bus_errors() -> None:
 
     async def scenario() -> None:
         task = asyncio.create_task(drv.run(emit))
-        await asyncio.sleep(0.2)  # driver connects first (virtual bus delivers only to open buses)
+        await until(lambda: drv.c["connects"] == 1, "the open")  # virtual bus delivers only to open buses
         emu.start()
-        await asyncio.sleep(1.2)
+        await until(lambda: drv.c["read_errors"] == 1 and drv.c["connects"] == 2 and len(got) > 80,
+                    "the injected bus error, the reconnect and 80 samples")
         emu.silence(0.8)
-        await asyncio.sleep(0.6)
+        await until(lambda: drv.state() != "ok", "the silence")
         states.append(drv.state())
-        await asyncio.sleep(0.8)
+        await until(lambda: drv.state() == "ok", "wheel speeds again")
         states.append(drv.state())
         task.cancel()
         with pytest.raises(asyncio.CancelledError):
@@ -176,10 +179,10 @@ def test_virtual_bus_100hz_with_bus_errors() -> None:
     finally:
         emu.stop()
     c = drv.counters()
-    assert c["bus_errors"] == 1 and c["connects"] == 2
+    assert c["read_errors"] == 1 and c["connects"] == 2
     assert c["error_frames"] > 0 and c["decode_errors"] > 0
     assert c["silent_periods"] >= 1 and states == ["silent", "ok"]
-    assert len(got) > 80  # ~1.9 s of 100 Hz minus faults, reconnect and silence
+    assert drv.transitions[-1][1] == "disconnected" and "error" in [s for _, s in drv.transitions]
     assert all(isinstance(r.data, bytes) and r.topic == "/raw/can" for r in raw)
     for w in got:  # the profile is 10..15 m/s, no scale error or noise here
         assert w.speed_mps is not None
@@ -193,8 +196,8 @@ def test_virtual_bus_100hz_with_bus_errors() -> None:
 def test_emulator_scale_error_and_noise_are_seeded() -> None:
     spec = WheelSpec()
     wheel = WheelSpeedDecoder(load_dbc(DBC), spec)
-    a = CanEmulator(DBC, [(0.0, 20.0), (5.0, 20.0)], spec, scale_error=0.02, noise_mps=0.05, seed=7)
-    b = CanEmulator(DBC, [(0.0, 20.0), (5.0, 20.0)], spec, scale_error=0.02, noise_mps=0.05, seed=7)
+    a = Emulator(DBC, [(0.0, 20.0), (5.0, 20.0)], spec, scale_error=0.02, noise_mps=0.05, seed=7)
+    b = Emulator(DBC, [(0.0, 20.0), (5.0, 20.0)], spec, scale_error=0.02, noise_mps=0.05, seed=7)
     assert a.scales == b.scales and any(abs(k - 1.0) > 0.002 for k in a.scales)
     ws = [wheel.decode(a.frame_data(i / 100), i / 100) for i in range(400)]
     mean = np.mean([w.wheel_mps for w in ws], axis=0)
