@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from drivers import nmea
@@ -88,6 +89,14 @@ class SteadyImu:
         return "ok"
 
 
+async def until(cond: Callable[[], bool], what: str, timeout_s: float = 60.0) -> None:
+    """Wait on the loop for ``cond`` (a generous timeout: the machine may be busy)."""
+    end = time.monotonic() + timeout_s
+    while not cond():
+        assert time.monotonic() < end, f"timed out waiting for {what}"
+        await asyncio.sleep(0.02)
+
+
 def test_daemon_records_every_input_in_order_and_replays_exactly(tmp_path: Path) -> None:
     emu = nmea_emulator.Emulator(source=None, link=tmp_path / "gnss", speed=5.0)
     url = emu.start()
@@ -98,21 +107,34 @@ def test_daemon_records_every_input_in_order_and_replays_exactly(tmp_path: Path)
     notifier = Notifier({"NOTIFY_SOCKET": sock_path, "WATCHDOG_USEC": "200000"})
     imu = SteadyImu()
     d = Daemon(cfg, [imu, nmea.NmeaDriver(url, options=nmea.options_from_config(cfg.gnss))], notifier=notifier)
+    pub = d.hub.published
+
+    async def scenario(stop: asyncio.Event) -> None:
+        # each step waits for what the next one needs, however slow the machine is
+        try:
+            await until(lambda: pub.get("/nav/state", 0) >= 100, "100 states in the first file")
+            d.request_reopen()  # SIGHUP: a second file
+            await until(lambda: len(d.recording_files) == 1, "the first file closed")
+            fixes = pub.get("/gnss/fix", 0)
+            emu.unplug()  # the driver flushes its decoder: a flush marker is recorded
+            await until(lambda: d.drivers[1].state() != "ok", "the GNSS unplug seen")
+            emu.replug()
+            await until(lambda: pub.get("/gnss/fix", 0) >= fixes + 3, "fixes after the replug")
+            await until(lambda: sum(m == "WATCHDOG=1" for m in list(listener.msgs)) >= 10, "10 watchdog pings")
+            await until(lambda: pub.get("/nav/location", 0) >= 10, "navigation with a position")
+        finally:
+            stop.set()
 
     async def main() -> None:
         stop = asyncio.Event()
-        loop = asyncio.get_running_loop()
-        loop.call_later(1.5, d.request_reopen)  # SIGHUP: a second file
-        loop.call_later(2.0, emu.unplug)
-        loop.call_later(2.5, emu.replug)
-        loop.call_later(4.0, stop.set)
+        task = asyncio.get_running_loop().create_task(scenario(stop))
         await d.run(stop, handle_signals=False)
+        await task
 
     asyncio.run(main())
     emu.stop()
     msgs = listener.close()
     assert any(m.startswith("READY=1") for m in msgs)
-    assert sum(m == "WATCHDOG=1" for m in msgs) >= 10  # every 0.1 s while healthy
     assert any(m.startswith("STATUS=mode=") for m in msgs) and msgs[-1] == "STOPPING=1"
 
     files = d.recording_files
@@ -150,6 +172,15 @@ def test_daemon_records_every_input_in_order_and_replays_exactly(tmp_path: Path)
     assert res.check is not None and not res.check["identical"]
 
 
+def wait_until(cond: Callable[[], bool], timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.05)
+    return False
+
+
 def _wait_file(pattern_dir: Path, n: int, timeout: float) -> list[Path]:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -175,12 +206,15 @@ def test_navd_run_notify_sighup_sigterm(tmp_path: Path) -> None:
     p = subprocess.Popen([sys.executable, "-m", "navd", "run", "--config", str(conf)], env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        assert listener.wait_for("READY=1", 15)
-        assert len(_wait_file(rec, 1, 5)) == 1
-        time.sleep(1.0)
+        assert listener.wait_for("READY=1", 60)
+        assert len(_wait_file(rec, 1, 30)) == 1
+        sent = emu.epochs_sent
+        assert wait_until(lambda: emu.epochs_sent >= sent + 2, 30)  # fixes into the first file
         p.send_signal(signal.SIGHUP)
-        assert len([f for f in _wait_file(rec, 2, 5) if f.name.endswith(".mcap")]) >= 1
-        time.sleep(0.5)
+        assert len([f for f in _wait_file(rec, 2, 30) if f.name.endswith(".mcap")]) >= 1
+        sent = emu.epochs_sent
+        assert wait_until(lambda: emu.epochs_sent >= sent + 4, 30)  # and into the second
+        assert listener.wait_for("WATCHDOG=1", 30)
         t0 = time.monotonic()
         p.send_signal(signal.SIGTERM)
         rc = p.wait(timeout=5)
@@ -193,7 +227,7 @@ def test_navd_run_notify_sighup_sigterm(tmp_path: Path) -> None:
     assert rc == 0, err
     assert took < 2.0, took
     msgs = listener.close()
-    assert "WATCHDOG=1" in msgs and msgs[-1] == "STOPPING=1"
+    assert msgs[-1] == "STOPPING=1"
     files = sorted(rec.glob("*"))
     assert len(files) == 2 and all(f.suffix == ".mcap" for f in files), files
     fixes = sum(open_recording(f).count("/gnss/fix") for f in files)
@@ -203,6 +237,8 @@ def test_navd_run_notify_sighup_sigterm(tmp_path: Path) -> None:
 class BurstyImu(SteadyImu):
     """Delivers 100 Hz samples in bursts of 60 every 0.6 s (a USB adapter that buffers)."""
 
+    bursts = 0
+
     async def run(self, emit) -> None:  # type: ignore[no-untyped-def]
         while True:
             await asyncio.sleep(0.6)
@@ -211,21 +247,31 @@ class BurstyImu(SteadyImu):
                 self.n += 1
                 emit(ImuSample(t=t - 0.6 + k * 0.01, accel_mps2=[0.0, 0.0, 9.81], gyro_radps=[0.0, 0.0, 0.0],
                                seq=self.n))
+            self.bursts += 1
 
 
 def test_engine_queue_overflow_is_counted_recorded_and_replayed(tmp_path: Path) -> None:
     cfg = from_dict({"publisher": {"enabled": False}, "recording": {"dir": str(tmp_path)},
                      "events": {"enabled": False}})
-    d = Daemon(cfg, [BurstyImu()])
+    imu = BurstyImu()
+    d = Daemon(cfg, [imu])
     d.engine_sub.maxsize = 25  # smaller than a burst: the engine queue must drop
 
     async def main() -> None:
         stop = asyncio.Event()
-        asyncio.get_running_loop().call_later(2.2, stop.set)
+
+        async def three_bursts() -> None:
+            try:
+                await until(lambda: imu.bursts >= 3 and len(d.engine_sub) == 0, "3 bursts taken by the engine")
+            finally:
+                stop.set()
+
+        task = asyncio.get_running_loop().create_task(three_bursts())
         await d.run(stop, handle_signals=False)
+        await task
 
     asyncio.run(main())
-    assert d.engine_sub.dropped >= 3 * 35
+    assert d.engine_sub.dropped >= 3 * 35  # each burst of 60 overflows a queue of 25
     kinds = [e.kind for e in d.events]
     assert "engine.input_dropped" in kinds
     (f,) = d.recording_files
@@ -237,3 +283,36 @@ def test_engine_queue_overflow_is_counted_recorded_and_replayed(tmp_path: Path) 
     assert res.dropped_inputs == len(dropped)
     assert res.pushed["/imu"] == r.count("/imu") - len(dropped)
     assert res.check is not None and res.check["identical"], res.check
+
+
+class Outputs(list):  # type: ignore[type-arg]
+    def __call__(self, o: object) -> None:
+        self.append(o)
+
+
+def test_engine_loop_reports_lost_and_restored_devices_on_an_injected_clock() -> None:
+    from navd.daemon.engine_loop import LOST_AFTER_S, EngineLoop
+    from navd.daemon.hub import Hub
+    from navd.estimation.engine.loader import make_engine
+
+    now = [1000.0]
+    out = Outputs()
+    hub = Hub()
+    el = EngineLoop(hub, make_engine(from_dict({})), out, clock=lambda: now[0])
+    el.arrived("/gnss/fix", now[0])
+    el.tick(0.0)
+    now[0] += LOST_AFTER_S["/gnss/fix"]  # exactly the limit: not yet lost
+    el.tick(0.0)
+    assert not [o for o in out if getattr(o, "kind", "") == "gnss.lost"]
+    now[0] += 0.01
+    el.tick(0.0)
+    el.tick(0.0)  # reported once
+    lost = [o for o in out if getattr(o, "kind", "") == "gnss.lost"]
+    assert len(lost) == 1 and lost[0].t == now[0] and lost[0].data["last_s"] == 1000.0
+    now[0] += 2.0
+    el.arrived("/gnss/fix", now[0])
+    (back,) = [o for o in out if getattr(o, "kind", "") == "gnss.restored"]
+    assert back.data["gap_s"] == round(now[0] - 1000.0, 3)
+    # every tick recorded its advance time: the replay's input
+    advances = [m for m in el.sub.drain()]  # the engine's own queue holds inputs only
+    assert advances == [] and hub.published[ADVANCE_TOPIC] == 4

@@ -8,7 +8,9 @@ k-th deadline as ``start + k * period`` on the loop's monotonic clock
 deadlines are skipped (never run in a burst) and the next deadline stays on
 the original grid.
 
-Loop affinity: everything runs on the event loop thread.
+Loop affinity: everything runs on the event loop thread.  The clock and the
+sleep are injectable (default: ``loop.time`` and ``asyncio.sleep``) so tests
+can run the loop on virtual time, without wall-clock sleeps.
 """
 
 from __future__ import annotations
@@ -23,12 +25,15 @@ from typing import Any
 log = logging.getLogger(__name__)
 
 TickFn = Callable[[float], Awaitable[None] | None]
+Clock = Callable[[], float]
+Sleep = Callable[[float], Awaitable[None]]
 
 
 class PeriodicLoop:
     """Call ``fn(deadline_s)`` every ``period_s`` on absolute deadlines."""
 
-    def __init__(self, name: str, period_s: float, fn: TickFn, *, overrun_tolerance: float = 1.0) -> None:
+    def __init__(self, name: str, period_s: float, fn: TickFn, *, overrun_tolerance: float = 1.0,
+                 clock: Clock | None = None, sleep: Sleep = asyncio.sleep) -> None:
         if not period_s > 0:
             raise ValueError("period_s must be > 0")
         self.name = name
@@ -40,7 +45,9 @@ class PeriodicLoop:
         self.skipped = 0
         self.errors = 0
         self.max_late_s = 0.0
-        self.last_tick_s: float | None = None  # loop time of the last completed tick
+        self.last_tick_s: float | None = None  # clock time of the last completed tick [s]
+        self.clock = clock  # None: the running loop's monotonic clock
+        self.sleep = sleep
         self._task: asyncio.Task[None] | None = None
 
     def start(self) -> asyncio.Task[None]:
@@ -55,15 +62,15 @@ class PeriodicLoop:
             self._task = None
 
     async def _run(self) -> None:
-        loop = asyncio.get_running_loop()
-        start = loop.time()
+        now = self.clock or asyncio.get_running_loop().time
+        start = now()
         k = 0
         while True:
             deadline = start + k * self.period_s
-            delay = deadline - loop.time()
+            delay = deadline - now()
             if delay > 0:
-                await asyncio.sleep(delay)
-            late = loop.time() - deadline
+                await self.sleep(delay)
+            late = now() - deadline
             self.max_late_s = max(self.max_late_s, late)
             if late > self.overrun_tolerance * self.period_s:
                 missed = int(math.floor(late / self.period_s))
@@ -81,7 +88,7 @@ class PeriodicLoop:
                 self.errors += 1
                 log.exception("%s: tick failed", self.name)
             self.ticks += 1
-            self.last_tick_s = loop.time()
+            self.last_tick_s = now()
             k += 1
 
     def healthy(self, now_s: float, max_age_periods: float = 4.0, min_age_s: float = 1.0) -> bool:

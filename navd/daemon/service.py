@@ -1,28 +1,20 @@
 """The navd daemon: drivers -> hub -> (engine, recorder, publisher), on one asyncio loop.
 
-Data path (architecture.md section 1).  Drivers call :meth:`Daemon.emit` on
+Data path (docs/architecture.md).  Drivers call :meth:`Daemon.emit` on
 the loop thread with raw chunks and decoded samples; the :class:`~navd.daemon.hub.Hub`
 gives each a global sequence number and offers it to three bounded queues:
 
 * ``engine``: drained by the engine loop (``[engine] rate_hz``, absolute
-  deadlines) which pushes the samples and then calls ``advance_to(now)``;
-* ``recorder``: a worker thread writing MCAP (disk stalls never block the loop);
-* ``publisher``: a task putting outputs on Zenoh.
+  deadlines, :mod:`navd.daemon.engine_loop`) which pushes the samples and then
+  calls ``advance_to(now)``; what it records makes replay exact;
+* ``recorder``: a worker thread writing MCAP (:mod:`navd.daemon.recorder_thread`);
+* ``publisher``: a task putting outputs on Zenoh (:mod:`navd.daemon.publisher`).
 
-Exact replay.  The engine's output depends on its inputs *and* on which
-inputs were present at each ``advance_to``.  Both are recorded with the hub's
-sequence number as MCAP ``Message.sequence``: every sample on ``/imu``,
-``/gnss/fix``, ``/odometry/wheel``, every ``advance_to(t)`` on
-``/engine/advance`` (``{"t": t}``) and, if the engine queue ever overflowed,
-the sequence numbers it lost on ``/engine/dropped``.  Because the engine queue
-is drained immediately before each ``advance_to`` on the same thread, the
-sequence order *is* the call order; ``navd replay`` sorts by it.
-
-Health.  ``WATCHDOG=1`` is sent only while the engine and diagnostics loops
-tick on time; ``READY=1`` once every configured device is up (or after
-``ready_timeout_s``); ``STATUS=`` every diagnostics period.  SIGTERM/SIGINT
-stop cleanly (recording closed, Zenoh closed, exit 0); SIGHUP starts a new
-recording file.
+Health (:mod:`navd.daemon.health`).  ``WATCHDOG=1`` is sent only while the
+engine and diagnostics loops tick on time; ``READY=1`` once every configured
+device is up (or after ``ready_timeout_s``); ``STATUS=`` every diagnostics
+period.  SIGTERM/SIGINT stop cleanly (recording closed, Zenoh closed, exit 0);
+SIGHUP starts a new recording file.
 """
 
 from __future__ import annotations
@@ -30,7 +22,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import queue
 import signal
 import sys
 import threading
@@ -38,12 +29,23 @@ import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from drivers.base import Driver, RawChunk, host_time_s
 from drivers.registry import build_drivers
 from navd.config import Config
-from navd.daemon.hub import Envelope, Hub, Subscription, ThreadSubscription
+from navd.daemon import health
+from navd.daemon.engine_loop import (
+    ADVANCE_SCHEMA,
+    ADVANCE_TOPIC,
+    DEVICE_OF_TOPIC,
+    DROPPED_SCHEMA,
+    DROPPED_TOPIC,
+    LOST_AFTER_S,
+    EngineLoop,
+)
+from navd.daemon.hub import Hub, Subscription, ThreadSubscription
+from navd.daemon.recorder_thread import RecorderThread
 from navd.daemon.scheduler import PeriodicLoop
 from navd.daemon.sdnotify import Notifier
 from navd.estimation.engine.loader import EngineLike, make_engine
@@ -51,28 +53,16 @@ from navd.model import topics
 from navd.model.samples import Diagnostics, Event, GnssFix, ImuSample, NavState, WheelSpeed, t_to_ns
 from navd.recording.rotation import JsonMessage, RecordingManager
 
+if TYPE_CHECKING:
+    from navd.daemon.events_worker import EventsProcess
+    from navd.daemon.publisher import Publisher
+
+__all__ = ["ADVANCE_SCHEMA", "ADVANCE_TOPIC", "DEVICE_OF_TOPIC", "DROPPED_SCHEMA", "DROPPED_TOPIC", "LOST_AFTER_S",
+           "SAMPLE_TOPICS", "Daemon", "RecorderThread"]
+
 log = logging.getLogger(__name__)
 
 SAMPLE_TOPICS: dict[type, str] = {ImuSample: topics.IMU, GnssFix: topics.GNSS_FIX, WheelSpeed: topics.WHEEL}
-INPUT_TOPICS = topics.INPUT_TOPICS
-ADVANCE_TOPIC = topics.ENGINE_ADVANCE
-DROPPED_TOPIC = topics.ENGINE_DROPPED
-ADVANCE_SCHEMA = {
-    "title": "navd.EngineAdvance",
-    "type": "object",
-    "properties": {"t": {"type": "number", "description": "Engine.advance_to argument [s, navd timeline]"}},
-    "required": ["t"],
-}
-DROPPED_SCHEMA = {
-    "title": "navd.EngineDropped",
-    "type": "object",
-    "properties": {"seqs": {"type": "array", "items": {"type": "integer"},
-                            "description": "sequence numbers of inputs the engine queue dropped"}},
-    "required": ["seqs"],
-}
-# A device is reported lost after this long without samples [s]
-LOST_AFTER_S = {"/imu": 0.5, topics.GNSS_FIX: 3.0, topics.WHEEL: 1.0}
-DEVICE_OF_TOPIC = {"/imu": "imu", topics.GNSS_FIX: "gnss", topics.WHEEL: "can"}
 
 StatusFn = Callable[[dict[str, Any]], None]
 
@@ -103,84 +93,6 @@ def record_decoder_flushes(driver: Any, publish: Callable[[str, bytes, int], Any
     return True
 
 
-class _Rates:
-    """Per-topic arrival rates over the last diagnostics period [Hz]."""
-
-    def __init__(self) -> None:
-        self._last: dict[str, int] = {}
-        self._t = time.monotonic()
-        self.hz: dict[str, float] = {}
-
-    def update(self, counts: dict[str, int]) -> dict[str, float]:
-        now = time.monotonic()
-        dt = max(now - self._t, 1e-6)
-        self.hz = {k: (v - self._last.get(k, 0)) / dt for k, v in counts.items()}
-        self._last, self._t = dict(counts), now
-        return self.hz
-
-
-class _Latency:
-    """Arrival -> Zenoh put latency of IMU samples [s] (last N)."""
-
-    def __init__(self, n: int = 20000) -> None:
-        self.values: deque[float] = deque(maxlen=n)
-
-    def add(self, v: float) -> None:
-        self.values.append(v)
-
-    def summary(self) -> dict[str, float]:
-        if not self.values:
-            return {}
-        v = sorted(self.values)
-        return {"n": len(v), "p50_us": v[len(v) // 2] * 1e6, "p99_us": v[min(len(v) - 1, int(len(v) * 0.99))] * 1e6,
-                "max_us": v[-1] * 1e6}
-
-
-class RecorderThread(threading.Thread):
-    """Owns the RecordingManager; writes what the hub queues; ``None`` ends it."""
-
-    def __init__(self, manager: RecordingManager, sub: ThreadSubscription) -> None:
-        super().__init__(name="navd-recorder", daemon=True)
-        self.manager = manager
-        self.sub = sub
-        self.reopen_requested = threading.Event()
-        self.failed: str | None = None
-        self.write_errors = 0
-
-    def run(self) -> None:
-        q = self.sub.queue
-        m = self.manager
-        try:
-            while True:
-                env: Envelope | None | bool
-                try:
-                    env = q.get(timeout=0.2)
-                except queue.Empty:  # idle: flush on time
-                    env = False
-                if self.reopen_requested.is_set():
-                    self.reopen_requested.clear()
-                    m.reopen()
-                if env is None:
-                    break
-                if isinstance(env, Envelope):
-                    try:
-                        m.write(env.topic, env.item, env.t_ns, env.seq)
-                    except (TypeError, ValueError) as e:  # a message the writer refuses: counted, skipped
-                        self.write_errors += 1
-                        if self.write_errors <= 3:
-                            log.error("cannot record %s message: %s", env.topic, e)
-                else:
-                    m.maybe_flush()
-        except Exception as e:  # a bug here must not take navigation down: log, stop recording
-            self.failed = repr(e)
-            log.exception("recorder thread failed")
-        finally:
-            try:
-                m.close()
-            except Exception:
-                log.exception("closing the recording failed")
-
-
 class Daemon:
     """Run the configured drivers, engine, recorder and publisher until stopped.
 
@@ -209,11 +121,12 @@ class Daemon:
         self.ready_timeout_s = ready_timeout_s
         self.hub = Hub()
         self.engine: EngineLike = engine if engine is not None else make_engine(config)
-        self.engine_sub = self.hub.subscribe(Subscription("engine", 20000, INPUT_TOPICS))
-        self.events_proc: Any = None
+        self.engine_loop = EngineLoop(self.hub, self.engine, self._output)
+        self.engine_sub: Subscription = self.engine_loop.sub
+        self.events_proc: EventsProcess | None = None
         self.recorder: RecorderThread | None = None
         self.manager: RecordingManager | None = None
-        self.publisher: Any = None
+        self.publisher: Publisher | None = None
         self.pub_sub: Subscription | None = None
         self.latest_state: NavState | None = None
         self.latest_diag: Diagnostics | None = None
@@ -222,11 +135,9 @@ class Daemon:
         self.stop_event: asyncio.Event | None = None
         self.exit_code = 0
         self.started_at = 0.0
-        self.latency = _Latency()
-        self.rates = _Rates()
-        self.counts = {"unknown_items": 0, "engine_errors": 0}
-        self._last_arrival: dict[str, float] = {}
-        self._lost: dict[str, float] = {}
+        self.latency = health.Latency()
+        self.rates = health.Rates()
+        self.counts = {"unknown_items": 0}
         self._tasks: list[asyncio.Task[Any]] = []
         self._loops: list[PeriodicLoop] = []
         self._engine_loop: PeriodicLoop | None = None
@@ -245,13 +156,7 @@ class Daemon:
             return
         now = host_time_s()
         self.hub.publish(topic, out, t_to_ns(now))
-        self._last_arrival[topic] = now
-        lost_at = self._lost.pop(topic, None)
-        if lost_at is not None:
-            dev = DEVICE_OF_TOPIC[topic]
-            gap = now - lost_at + LOST_AFTER_S[topic]
-            self._output(Event(t=now, kind=f"{dev}.restored", detail=f"{dev} samples again after a {gap:.2f} s gap",
-                               data={"gap_s": round(gap, 3), "topic": topic}))
+        self.engine_loop.arrived(topic, now)
         if isinstance(out, GnssFix) and out.has_fix:
             from navd.model.location import location_from_fix, location_schema
 
@@ -259,7 +164,7 @@ class Daemon:
             if loc is not None:
                 self.hub.publish(topics.GNSS_LOCATION, JsonMessage("foxglove.LocationFix", location_schema(), loc), t_to_ns(now))
 
-    # ------------------------------------------------------------------ engine loop
+    # ------------------------------------------------------------------ outputs
 
     def _output(self, o: Any) -> None:
         now_ns = time.monotonic_ns()
@@ -275,50 +180,11 @@ class Daemon:
             self.events.append(o)
             self.hub.publish(topics.NAV_EVENTS, o, now_ns)
 
-    def _engine_tick(self, _deadline: float) -> None:
-        dropped = self.engine_sub.take_dropped_seqs()
-        if dropped:
-            self.hub.publish(DROPPED_TOPIC, JsonMessage("navd.EngineDropped", DROPPED_SCHEMA, {"seqs": dropped}),
-                             time.monotonic_ns())
-            self._output(Event(t=host_time_s(), kind="engine.input_dropped",
-                               detail=f"engine queue full: {len(dropped)} inputs dropped"))
-        for env in self.engine_sub.drain():
-            self.engine.push(env.item)
-        t = host_time_s()
-        self.hub.publish(ADVANCE_TOPIC, JsonMessage("navd.EngineAdvance", ADVANCE_SCHEMA, {"t": t}), t_to_ns(t))
-        try:
-            outs = self.engine.advance_to(t)
-        except Exception:  # an engine bug: counted; the loop and the recording go on
-            self.counts["engine_errors"] += 1
-            if self.counts["engine_errors"] <= 3:
-                log.exception("engine.advance_to failed")
-            outs = []
-        for o in outs:
-            self._output(o)
-        self._check_lost(t)
-
-    def _check_lost(self, now: float) -> None:
-        for topic, last in self._last_arrival.items():
-            if topic not in self._lost and now - last > LOST_AFTER_S[topic]:
-                self._lost[topic] = now
-                dev = DEVICE_OF_TOPIC[topic]
-                self._output(Event(t=now, kind=f"{dev}.lost", detail=f"no {dev} samples for {now - last:.2f} s",
-                                   data={"topic": topic, "last_s": last}))
-
     # ------------------------------------------------------------------ diagnostics
 
     def diagnostics(self) -> Diagnostics:
-        hz = self.rates.update(dict(self.hub.published))
-        devices: dict[str, Any] = {}
-        for d in self.drivers:
-            try:
-                devices[d.name] = {"state": d.state(), "counters": d.counters()}
-            except Exception as e:
-                devices[getattr(d, "name", "?")] = {"state": "error", "error": repr(e)}
-        for topic, dev in DEVICE_OF_TOPIC.items():
-            if dev in devices:
-                devices[dev]["rate_hz"] = round(hz.get(topic, 0.0), 2)
-                devices[dev]["lost"] = topic in self._lost
+        hz = self.rates.update(self.hub.published)
+        devices = health.device_table(self.drivers, hz, self.engine_loop.lost, DEVICE_OF_TOPIC)
         try:
             eng = dict(self.engine.diagnostics())
         except Exception as e:
@@ -326,7 +192,7 @@ class Daemon:
         eng["loops"] = {lp.name: lp.stats() for lp in self._loops}
         eng["hub"] = self.hub.stats()
         eng["state_rate_hz"] = round(hz.get(topics.NAV_STATE, 0.0), 2)
-        eng["counts"] = dict(self.counts)
+        eng["counts"] = {**self.counts, "engine_errors": self.engine_loop.errors}
         if self.events_proc is not None:
             eng["event_detector"] = self.events_proc.stats()
         if self.publisher is not None:
@@ -339,31 +205,15 @@ class Daemon:
         return Diagnostics(t=host_time_s(), devices=devices, engine=eng, recorder=rec)
 
     def status(self) -> dict[str, Any]:
-        st = self.latest_state
-        hz = self.rates.hz
-        return {
-            "mode": st.mode if st else "starting",
-            "filter": st.filter if st else None,
-            "speed_mps": st.speed_mps if st else None,
-            "heading_deg": st.heading_deg if st else None,
-            "position_std_m": st.std.position_m if st else None,
-            "lat_deg": st.lat_deg if st else None,
-            "lon_deg": st.lon_deg if st else None,
-            "rates_hz": {k: round(hz.get(t, 0.0), 1) for k, t in
-                         (("imu", topics.IMU), ("gnss", topics.GNSS_FIX), ("wheel", topics.WHEEL), ("state", topics.NAV_STATE))},
-            "recording": self.manager.state if self.manager else "disabled",
-            "uptime_s": time.monotonic() - self.started_at,
-        }
+        return health.status(self.latest_state, self.rates.hz, self.manager.state if self.manager else "disabled",
+                             time.monotonic() - self.started_at)
 
     def _diag_tick(self, _deadline: float) -> None:
         diag = self.diagnostics()
         self.latest_diag = diag
         self.hub.publish(topics.DIAGNOSTICS, diag, time.monotonic_ns())
         s = self.status()
-        self.notifier.status(
-            f"mode={s['mode']} imu={s['rates_hz']['imu']:.0f}Hz gnss={s['rates_hz']['gnss']:.1f}Hz "
-            f"state={s['rates_hz']['state']:.0f}Hz rec={s['recording']}"
-        )
+        self.notifier.status(health.status_line(s))
         if not self.ready and (all(d.state() == "ok" for d in self.drivers)
                                or time.monotonic() - self.started_at > self.ready_timeout_s):
             self._set_ready()
@@ -387,9 +237,7 @@ class Daemon:
 
     # ------------------------------------------------------------------ publisher
 
-    async def _publish_task(self) -> None:
-        assert self.pub_sub is not None
-        sub, pub = self.pub_sub, self.publisher
+    async def _publish_task(self, sub: Subscription, pub: Publisher) -> None:
         while True:
             env = await sub.get()
             pub.put_topic(env.topic, env.item)
@@ -436,7 +284,7 @@ class Daemon:
             if self.config.publisher.publish_imu:
                 published.add(topics.IMU)
             self.pub_sub = self.hub.subscribe(Subscription("publisher", 2000, published))
-            self._tasks.append(loop.create_task(self._publish_task(), name="publisher"))
+            self._tasks.append(loop.create_task(self._publish_task(self.pub_sub, self.publisher), name="publisher"))
         events_cfg = getattr(self.config, "events", None)
         if events_cfg is not None and events_cfg.enabled:
             from navd.daemon.events_worker import EventsProcess
@@ -450,7 +298,7 @@ class Daemon:
         for d in self.drivers:
             record_decoder_flushes(d, self.hub.publish)
             self._tasks.append(loop.create_task(self._run_driver(d), name=f"driver:{d.name}"))
-        self._engine_loop = PeriodicLoop("engine", 1.0 / self.config.engine.rate_hz, self._engine_tick)
+        self._engine_loop = PeriodicLoop("engine", 1.0 / self.config.engine.rate_hz, self.engine_loop.tick)
         self._diag_loop = PeriodicLoop("diagnostics", self.config.publisher.diagnostics_period_s, self._diag_tick)
         self._loops = [self._engine_loop, self._diag_loop]
         if self.notifier.watchdog_period_s:
@@ -471,9 +319,9 @@ class Daemon:
 
     async def stop(self) -> None:
         """Stop drivers and loops, close Zenoh and the recording (bounded: ~1.5 s worst case)."""
-        self.notifier.stopping()
-        for lp in self._loops:
+        for lp in self._loops:  # first, so no WATCHDOG=1 follows STOPPING=1
             await lp.stop()
+        self.notifier.stopping()
         for t in self._tasks:
             t.cancel()
         if self._tasks:

@@ -1,0 +1,103 @@
+"""What the daemon reports about itself: rates, IMU latency, the Diagnostics message, the status line.
+
+Pure bookkeeping on the loop thread: nothing here does I/O.  The clock is
+injected (default ``time.monotonic``) so the rates can be tested by stepping it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Mapping
+from typing import Any, Protocol
+
+from navd.model import topics
+from navd.model.samples import NavState
+
+# status() rate keys -> topic
+STATUS_RATES = (("imu", topics.IMU), ("gnss", topics.GNSS_FIX), ("wheel", topics.WHEEL), ("state", topics.NAV_STATE))
+
+
+class Rates:
+    """Per-topic arrival rates over the last diagnostics period [Hz]."""
+
+    def __init__(self, clock: Callable[[], float] = time.monotonic) -> None:
+        self.clock = clock
+        self._last: dict[str, int] = {}
+        self._t = clock()
+        self.hz: dict[str, float] = {}
+
+    def update(self, counts: Mapping[str, int]) -> dict[str, float]:
+        now = self.clock()
+        dt = max(now - self._t, 1e-6)
+        self.hz = {k: (v - self._last.get(k, 0)) / dt for k, v in counts.items()}
+        self._last, self._t = dict(counts), now
+        return self.hz
+
+
+class Latency:
+    """Arrival -> Zenoh put latency of IMU samples [s] (last N)."""
+
+    def __init__(self, n: int = 20000) -> None:
+        self.values: deque[float] = deque(maxlen=n)
+
+    def add(self, v: float) -> None:
+        self.values.append(v)
+
+    def summary(self) -> dict[str, float]:
+        if not self.values:
+            return {}
+        v = sorted(self.values)
+        return {"n": len(v), "p50_us": v[len(v) // 2] * 1e6, "p99_us": v[min(len(v) - 1, int(len(v) * 0.99))] * 1e6,
+                "max_us": v[-1] * 1e6}
+
+
+class DeviceLike(Protocol):
+    """The part of a driver the diagnostics read."""
+
+    name: str
+
+    def state(self) -> str: ...
+
+    def counters(self) -> dict[str, int | float]: ...
+
+
+def device_table(drivers: Iterable[DeviceLike], hz: Mapping[str, float], lost: Iterable[str],
+                 device_of_topic: Mapping[str, str]) -> dict[str, Any]:
+    """``Diagnostics.devices``: state, counters, sample rate [Hz] and lost flag per device."""
+    devices: dict[str, Any] = {}
+    for d in drivers:
+        try:
+            devices[d.name] = {"state": d.state(), "counters": d.counters()}
+        except Exception as e:  # a driver bug must not stop the diagnostics
+            devices[getattr(d, "name", "?")] = {"state": "error", "error": repr(e)}
+    lost_topics = set(lost)
+    for topic, dev in device_of_topic.items():
+        if dev in devices:
+            devices[dev]["rate_hz"] = round(hz.get(topic, 0.0), 2)
+            devices[dev]["lost"] = topic in lost_topics
+    return devices
+
+
+def status(state: NavState | None, hz: Mapping[str, float], recording: str, uptime_s: float) -> dict[str, Any]:
+    """The short status the CLI prints and ``on_status`` callbacks get."""
+    st = state
+    return {
+        "mode": st.mode if st else "starting",
+        "filter": st.filter if st else None,
+        "speed_mps": st.speed_mps if st else None,
+        "heading_deg": st.heading_deg if st else None,
+        "position_std_m": st.std.position_m if st else None,
+        "lat_deg": st.lat_deg if st else None,
+        "lon_deg": st.lon_deg if st else None,
+        "rates_hz": {k: round(hz.get(t, 0.0), 1) for k, t in STATUS_RATES},
+        "recording": recording,
+        "uptime_s": uptime_s,
+    }
+
+
+def status_line(s: Mapping[str, Any]) -> str:
+    """systemd ``STATUS=`` text of a :func:`status` dict."""
+    r = s["rates_hz"]
+    return (f"mode={s['mode']} imu={r['imu']:.0f}Hz gnss={r['gnss']:.1f}Hz "
+            f"state={r['state']:.0f}Hz rec={s['recording']}")
