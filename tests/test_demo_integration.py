@@ -20,6 +20,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -40,14 +41,36 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def start_probe(endpoint: str, vehicle: str) -> subprocess.Popen[str]:
-    return subprocess.Popen([sys.executable, str(TESTS / "zenoh_probe.py"), endpoint, vehicle],
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+class Probe:
+    """tests/zenoh_probe.py in its own process; its observations are read as they come (a thread)."""
 
+    def __init__(self, endpoint: str, vehicle: str) -> None:
+        self.p = subprocess.Popen([sys.executable, str(TESTS / "zenoh_probe.py"), endpoint, vehicle],
+                                  stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        self.obs: list[dict[str, Any]] = []
+        self._th = threading.Thread(target=self._read, daemon=True)
+        self._th.start()
 
-def finish_probe(p: subprocess.Popen[str]) -> list[dict[str, Any]]:
-    out, _ = p.communicate(input="", timeout=20)
-    return [json.loads(line) for line in out.splitlines() if line.strip()]
+    def _read(self) -> None:
+        assert self.p.stdout is not None
+        for line in self.p.stdout:
+            if line.strip():
+                self.obs.append(json.loads(line))
+
+    def seen(self, kind: str) -> list[dict[str, Any]]:
+        return of(list(self.obs), kind)
+
+    def states(self) -> int:
+        """NavStates the probe has received so far (its once-a-second ``count`` line)."""
+        counts = self.seen("count")
+        return int(counts[-1]["states"]) if counts else 0
+
+    def finish(self) -> list[dict[str, Any]]:
+        assert self.p.stdin is not None
+        self.p.stdin.close()
+        self.p.wait(timeout=30)
+        self._th.join(30)
+        return list(self.obs)
 
 
 def start_demo(tmp: Path, endpoint: str, vehicle: str, record_dir: Path, *extra: str) -> subprocess.Popen[str]:
@@ -63,7 +86,7 @@ def start_demo(tmp: Path, endpoint: str, vehicle: str, record_dir: Path, *extra:
 def stop_demo(p: subprocess.Popen[str]) -> tuple[int, float, dict[str, Any]]:
     t0 = time.monotonic()
     p.send_signal(signal.SIGTERM)
-    out, _ = p.communicate(timeout=15)
+    out, _ = p.communicate(timeout=60)
     took = time.monotonic() - t0
     return p.returncode, took, json.loads(out)
 
@@ -81,21 +104,42 @@ def of(obs: list[dict[str, Any]], kind: str) -> list[dict[str, Any]]:
     return [o for o in obs if o["type"] == kind]
 
 
+def modes_of(obs: list[dict[str, Any]]) -> list[str]:
+    return [o["mode"] for o in of(obs, "mode")]
+
+
+def outage_and_back(seq: list[str]) -> bool:
+    """navigating -> outage -> navigating, in this order."""
+    try:
+        i_out = seq.index("outage", seq.index("navigating"))
+    except ValueError:
+        return False
+    return "navigating" in seq[i_out:]
+
+
+SILENCE = (12.0, 30.0)  # the NMEA silence: from 12 s for 30 s
+
+
 def test_demo_zenoh_outage_sigterm(tmp_path: Path) -> None:
     ep = f"tcp/127.0.0.1:{free_port()}"
     vehicle = "itest-a"
     rec_dir = tmp_path / "rec"
-    probe = start_probe(ep, vehicle)
-    demo = start_demo(tmp_path, ep, vehicle, rec_dir, "--fault", "gnss-silence@12:30")
+    probe = Probe(ep, vehicle)
+    demo = start_demo(tmp_path, ep, vehicle, rec_dir, "--fault", f"gnss-silence@{SILENCE[0]:g}:{SILENCE[1]:g}")
     try:
-        time.sleep(54.0)  # silence 12-42 s, then time to regain GNSS (the filter may gate the first fixes)
+        # until the filter is back from the outage (it may gate the first fixes), however slow the machine
+        back = wait_until(lambda: outage_and_back(modes_of(probe.obs)), 240, step=0.2)
+        # and the queryables were asked with the state known (the probe asks every second)
+        wait_until(lambda: any(x["what"] == "state" and x["replies"] == 1 for x in probe.seen("query")), 30)
         rc, took, summary = stop_demo(demo)
-        time.sleep(1.5)  # the token's DELETE travels after the session closed
+        # the token's DELETE travels after the session closed
+        wait_until(lambda: [o["kind"] for o in probe.seen("alive")][-1:] == ["DELETE"], 30)
     finally:
         if demo.poll() is None:
             demo.kill()
-    obs = finish_probe(probe)
+    obs = probe.finish()
     stderr = (tmp_path / f"{vehicle}.stderr").read_text()
+    assert back, modes_of(obs)
     assert rc == 0, stderr[-3000:]
     assert took < 2.0, took
 
@@ -117,7 +161,7 @@ def test_demo_zenoh_outage_sigterm(tmp_path: Path) -> None:
     assert any(x["what"] == "state" and x["replies"] == 1 for x in q)
     assert any(x["what"] == "diagnostics" and x["replies"] == 1 and x["recorder"] == "recording" for x in q)
 
-    # 30 s NMEA silence: navigating -> outage -> navigating
+    # the NMEA silence: navigating -> outage -> navigating
     seq = [m["mode"] for m in modes]
     assert "navigating" in seq, seq
     i_nav = seq.index("navigating")
@@ -127,7 +171,7 @@ def test_demo_zenoh_outage_sigterm(tmp_path: Path) -> None:
     t_out = modes[i_out]["mono"]
     t_back = next(m["mono"] for m in modes[i_out:] if m["mode"] == "navigating")
     # back once GNSS is accepted again: at once, or after the filter resets to GNSS ([fusion] reset_after_rejected_s)
-    assert 25.0 <= t_back - t_out <= 40.0, (t_out, t_back)
+    assert SILENCE[1] - 5.0 <= t_back - t_out <= SILENCE[1] + 10.0, (t_out, t_back)
     kinds = [e["kind"] for e in of(obs, "event")]
     assert "gnss.lost" in kinds
 
@@ -178,8 +222,8 @@ def _sigkill_then_restart(tmp_path: Path, disk: Path, small_fs: bool) -> None:
     # --- run 1: killed without warning
     ep = f"tcp/127.0.0.1:{free_port()}"
     demo = start_demo(tmp_path, ep, "itest-b", disk)
-    assert wait_until(lambda: any(disk.glob("*.mcap.part")), 20)
-    time.sleep(7.0)
+    assert wait_until(lambda: any(disk.glob("*.mcap.part")), 60)
+    time.sleep(6.0)  # some seconds of recording (their count is checked on the recovered file, not after this)
     t_kill_ns = time.monotonic_ns()
     demo.send_signal(signal.SIGKILL)
     demo.wait(10)
@@ -189,23 +233,30 @@ def _sigkill_then_restart(tmp_path: Path, disk: Path, small_fs: bool) -> None:
 
     # --- run 2: recovers the .part at start; IMU unplug/replug; then the disk fills up
     ep = f"tcp/127.0.0.1:{free_port()}"
-    probe = start_probe(ep, "itest-c")
+    probe = Probe(ep, "itest-c")
     demo = start_demo(tmp_path, ep, "itest-c", disk, "--fault", "imu-unplug@6:2")
     try:
-        assert wait_until(lambda: (disk / final_name).exists() and not parts[0].exists(), 20)
-        time.sleep(10.0)  # past the unplug (6-8 s)
+        assert wait_until(lambda: (disk / final_name).exists() and not parts[0].exists(), 60)
+        # past the unplug (6-8 s) and back with states flowing
+        assert wait_until(lambda: any(e["kind"] == "imu.restored" for e in probe.seen("event")), 120)
+        n0 = probe.states()
+        assert wait_until(lambda: probe.states() > n0 + 100, 60)
         if small_fs:
             st = os.statvfs(disk)
             free = st.f_bavail * st.f_frsize
             with open(disk / "filler", "wb") as f:  # someone else fills the disk
                 f.write(b"\0" * max(0, free - 48 * 1024))
-        time.sleep(6.0)
+            assert wait_until(lambda: any(e["kind"] == "recording.stopped" for e in probe.seen("event")), 60)
+            n0 = probe.states()
+            assert wait_until(lambda: probe.states() > n0 + 150, 60)  # navigation goes on
+            assert wait_until(lambda: any(x.get("recorder") == "stopped" and x["devices"]["imu"] == "ok"
+                                          for x in probe.seen("query") if x["what"] == "diagnostics"), 30)
         rc, took, summary = stop_demo(demo)
+        wait_until(lambda: [o["kind"] for o in probe.seen("alive")][-1:] == ["DELETE"], 30)
     finally:
         if demo.poll() is None:
             demo.kill()
-    time.sleep(1.0)
-    obs = finish_probe(probe)
+    obs = probe.finish()
     stderr = (tmp_path / "itest-c.stderr").read_text()
     assert rc == 0 and took < 2.0, (rc, took, stderr[-3000:])
 

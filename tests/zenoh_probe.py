@@ -4,7 +4,7 @@
 
 Prints one JSON line per observation on stdout (flushed): ``alive`` (PUT/DELETE of the liveliness
 token), ``mode`` (each mode change of the state stream), ``event``, ``query`` (result of asking the
-state and diagnostics queryables every second), and at the end (stdin closed) ``summary``
+state and diagnostics queryables every second), ``count`` (states received so far, every second), and at the end (stdin closed) ``summary``
 with the state arrival times.  Host monotonic times (``mono``) let the test line them up.
 """
 
@@ -64,6 +64,9 @@ def main() -> int:
 
     def querier() -> None:
         while not stop.wait(1.0):
+            with lock:
+                n = len(state_times)
+            out({"type": "count", "states": n})
             for what in ("state", "diagnostics"):
                 try:
                     replies = [json.loads(r.ok.payload.to_bytes()) for r in

@@ -29,13 +29,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy import signal
 
+from navd.analysis.events_standstill import FloatArray, StandstillDisturbances
 from navd.config import Config, EventsConfig
 from navd.model.samples import Event, GnssFix, ImuSample
-
-FloatArray = NDArray[np.float64]
 
 LOOKAHEAD_S = 5.0  # future context a window needs before it is analysed
 HISTORY_S = 6.0  # past context kept before the analysed window
@@ -52,17 +50,6 @@ def _mounting(rpy_deg: list[float]) -> FloatArray:
             [-sp, cp * sr, cp * cr],
         ]
     )
-
-
-@dataclass
-class _Disturbance:
-    t_start: float
-    t_peak: float
-    t_last: float  # last time above the release level
-    peak: float  # in noise stds
-    tilt_before: FloatArray
-    n: int = 0
-    sum_sq: float = 0.0
 
 
 @dataclass
@@ -98,10 +85,7 @@ class EventDetector:
         self._next_t: float | None = None  # start of the next window to analyse
         self._engine_next_t: float | None = None
         self._engine = _Engine()
-        self._dist: _Disturbance | None = None
-        self._still_since: float | None = None
-        self._baseline: FloatArray | None = None  # (6,) quiet standstill accel+gyro level
-        self._sigma: FloatArray | None = None  # (2,) accel, gyro noise std
+        self._doors = StandstillDisturbances(self.cfg, lambda: self.rate_hz, self.speed_at, self._near_engine_change)
         self._pending: list[Event] = []
         self._last_gear_t = -math.inf
         self._ref_fwd: float | None = None  # forward specific force at the last standstill
@@ -147,9 +131,7 @@ class EventDetector:
 
     def finish(self) -> list[Event]:
         out = self._drain(final=True)
-        if self._dist is not None:
-            out += self._close_disturbance(self._dist, final=True)
-            self._dist = None
+        out += self._doors.close_open(final=True)
         out += self._flush(math.inf)
         if self._engine.intervals and self._engine.intervals[-1][2] is None and self._t:
             k, t0, _ = self._engine.intervals[-1]
@@ -169,8 +151,7 @@ class EventDetector:
         self._t, self._a, self._g = [], [], []
         self._next_t = None
         self._engine_next_t = None
-        self._dist = None
-        self._still_since = None
+        self._doors.reset()
 
     # ------------------------------------------------------------------ scheduling
 
@@ -200,7 +181,7 @@ class EventDetector:
         while self._gnss and self._gnss[0][0] < keep_from - 5.0:
             self._gnss.popleft()
         # every event before the next window is final, except a disturbance still open
-        out += self._flush(min(self._next_t, self._dist.t_start if self._dist is not None else math.inf))
+        out += self._flush(min(self._next_t, self._doors.current.t_start if self._doors.current is not None else math.inf))
         return out
 
     def _flush(self, before_t: float) -> list[Event]:
@@ -370,104 +351,9 @@ class EventDetector:
         if still:
             ref = float(np.median(a5[sel, 0]))
             self._ref_fwd = ref
-        self._disturbances(t, a5, g5, sel, still, t0, t1)
+        self._pending += self._doors.update(t, a5, g5, sel, still, t0)
         self._gear_shifts(t, a, t0, t1)
         return []
-
-    # ------------------------------------------------------------------ door / passenger
-
-    def _disturbances(self, t: FloatArray, a5: FloatArray, g5: FloatArray, sel: NDArray[np.bool_],
-                      still: bool, t0: float, t1: float) -> None:
-        cfg = self.cfg
-        idx = np.flatnonzero(sel)
-        if not still:
-            self._dist = None  # the car moved: not a standstill disturbance
-            self._still_since = None
-            return
-        if self._still_since is None:
-            self._still_since = t0
-        if self._baseline is None or self._sigma is None:
-            self._learn(a5[idx], g5[idx], first=True)
-            return
-        sa, sg = self._sigma
-        k = cfg.disturbance_factor
-        # thresholds: k noise stds, but never below the absolute minimum a door or person causes
-        thr_a = max(k * sa, cfg.disturbance_accel_min_mps2)
-        thr_g = max(k * sg, math.radians(cfg.disturbance_gyro_min_degps))
-        release = 0.5
-        steady_n = max(4, int(0.5 * self.rate_hz))
-        armed = t0 - self._still_since >= cfg.standstill_before_s
-        for i in idx:
-            base_a, base_g = self._baseline[:3], self._baseline[3:]
-            s = max(float(np.linalg.norm(a5[i] - base_a)) / thr_a, float(np.linalg.norm(g5[i] - base_g)) / thr_g)
-            d = self._dist
-            if d is None:
-                if s > 1.0 and armed:
-                    self._dist = _Disturbance(float(t[i]), float(t[i]), float(t[i]), s, base_a.copy())
-                continue
-            if s > d.peak:
-                d.peak, d.t_peak = s, float(t[i])
-            if s > release:
-                d.t_last = float(t[i])
-            back = s <= release and t[i] - d.t_last > 0.3
-            # or settled at a new level (the car sits differently after someone got in)
-            j0 = i - steady_n + 1
-            steady = False
-            if j0 >= 0 and t[i] - d.t_start > 0.5:
-                w_a, w_g = a5[j0 : i + 1], g5[j0 : i + 1]
-                steady = (float(np.linalg.norm(w_a.std(axis=0))) < 1.5 * sa
-                          and float(np.linalg.norm(w_g.std(axis=0))) < 1.5 * sg)
-            if back or steady:
-                t_end = d.t_last if back else float(t[j0])
-                d.t_last = min(d.t_last, t_end) if steady and not back else d.t_last
-                after = a5[i - steady_n + 1 : i + 1] if j0 >= 0 else a5[i : i + 1]
-                self._pending += self._close_disturbance(d, final=False, after=after)
-                self._dist = None
-                if steady and not back:  # re-learn the level the car settled at
-                    self._baseline = np.concatenate([a5[j0 : i + 1].mean(axis=0), g5[j0 : i + 1].mean(axis=0)])
-        if self._dist is None:
-            w_a, w_g = a5[idx], g5[idx]
-            sc = np.maximum(np.linalg.norm(w_a - self._baseline[:3], axis=1) / thr_a,
-                            np.linalg.norm(w_g - self._baseline[3:], axis=1) / thr_g)
-            if float(sc.max()) < release:
-                self._learn(w_a, w_g, first=False)
-
-    def _learn(self, aw: FloatArray, gw: FloatArray, first: bool) -> None:
-        lvl = np.concatenate([aw.mean(axis=0), gw.mean(axis=0)])
-        # noise of the 5 Hz low-passed signal: floors keep a perfectly quiet (simulated) sensor sane
-        sd = np.array([max(float(np.linalg.norm(aw.std(axis=0))), 2e-3), max(float(np.linalg.norm(gw.std(axis=0))), 2e-4)])
-        if first or self._baseline is None or self._sigma is None:
-            self._baseline, self._sigma = lvl, sd
-        else:
-            self._baseline = 0.7 * self._baseline + 0.3 * lvl
-            self._sigma = 0.9 * self._sigma + 0.1 * sd
-
-    def _close_disturbance(self, d: _Disturbance, final: bool, after: FloatArray | None = None) -> list[Event]:
-        cfg = self.cfg
-        dur = max(d.t_last - d.t_start, 1.0 / max(self.rate_hz, 1.0))
-        if dur > cfg.disturbance_max_s or self._near_engine_change(d.t_start, d.t_last):
-            return []
-        rise = d.t_peak - d.t_start
-        strength = 1.0 - math.exp(-(d.peak - 1.0) * 1.5)
-        tilt = 0.0
-        if after is not None and after.shape[0] > 3:
-            a0, a1 = d.tilt_before, after.mean(axis=0)
-            c = float(a0 @ a1 / max(np.linalg.norm(a0) * np.linalg.norm(a1), 1e-12))
-            tilt = math.degrees(math.acos(max(-1.0, min(1.0, c))))
-        if tilt > cfg.disturbance_max_tilt_deg:
-            return []
-        sp = self.speed_at(d.t_last + 1.0)
-        if sp is not None and sp >= cfg.standstill_speed_mps:
-            return []  # it was the car starting to move
-        data = {"duration_s": float(dur), "peak_over_threshold": float(d.peak), "rise_s": float(rise),
-                "tilt_change_deg": float(tilt)}
-        if dur <= cfg.door_max_s and rise <= 0.25:
-            conf = strength * (1.0 if rise <= 0.1 else 0.75)
-            return [Event(t=d.t_start, kind="vehicle.door", detail="door open/close (short sharp jolt at standstill)",
-                          confidence=float(np.clip(conf, 0.05, 1.0)), data=data)]
-        conf = strength * (0.6 + 0.4 * min(1.0, dur / 1.5))
-        return [Event(t=d.t_start, kind="vehicle.passenger", detail="passenger movement (rocking at standstill)",
-                      confidence=float(np.clip(conf, 0.05, 1.0)), data=data)]
 
     def _near_engine_change(self, t0: float, t1: float) -> bool:
         """An engine start/stop shakes the car too: disturbances at that moment are the engine."""

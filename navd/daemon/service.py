@@ -318,7 +318,7 @@ class Daemon:
             self._output(Event(t=host_time_s(), kind=f"{d.name}.failed", detail=f"driver stopped: {e!r}"))
 
     async def stop(self) -> None:
-        """Stop drivers and loops, close Zenoh and the recording (bounded: ~1.5 s worst case)."""
+        """Stop drivers and loops, close Zenoh and the recording (bounded: ~2 s worst case)."""
         for lp in self._loops:  # first, so no WATCHDOG=1 follows STOPPING=1
             await lp.stop()
         self.notifier.stopping()
@@ -327,15 +327,19 @@ class Daemon:
         if self._tasks:
             await asyncio.wait(self._tasks, timeout=0.5)
         self._tasks.clear()
-        if self.publisher is not None:
-            self.publisher.close()
-        if self.events_proc is not None:
-            await asyncio.get_running_loop().run_in_executor(None, self.events_proc.stop, 0.4)
+        # the recorder and the event detector finish in worker threads while Zenoh closes here
+        loop = asyncio.get_running_loop()
+        waits: list[asyncio.Future[None]] = []
         if self.recorder is not None:
             self.recorder.sub.close()
-            await asyncio.get_running_loop().run_in_executor(None, self.recorder.join, 1.5)
-            if self.recorder.is_alive():
-                log.error("recorder did not finish in time; the .part will be recovered at next start")
+            waits.append(loop.run_in_executor(None, self.recorder.join, 1.5))
+        if self.events_proc is not None:
+            waits.append(loop.run_in_executor(None, self.events_proc.stop, 0.4))
+        if self.publisher is not None:
+            self.publisher.close()
+        await asyncio.gather(*waits)
+        if self.recorder is not None and self.recorder.is_alive():
+            log.error("recorder did not finish in time; the .part will be recovered at next start")
         self.notifier.close()
 
     async def run(self, stop: asyncio.Event | None = None, *, handle_signals: bool = True) -> int:
