@@ -26,7 +26,7 @@ def state(t: float) -> NavState:
                     pitch_deg=-0.2, distance_m=10.0, std=NavStd(position_m=1.5, velocity_mps=0.1, heading_deg=2.0))
 
 
-def wait_for(cond, timeout: float = 3.0) -> bool:  # type: ignore[no-untyped-def]
+def wait_for(cond, timeout: float = 30.0) -> bool:  # type: ignore[no-untyped-def]
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if cond():
@@ -48,16 +48,28 @@ def test_put_query_liveliness_and_close() -> None:
             c.subscribe_state(got.append)
             c.subscribe("events", lambda v, e: events.append((v, e)))
             c.subscribe_alive(lambda v, a: alive.append((v, a)))
-            time.sleep(0.3)
             assert c.latest_state(timeout_s=1.0) is None  # nothing published yet: zero replies
+
+            def warm() -> bool:  # put until the subscriptions are matched (no fixed sleep)
+                pub.put("state", state(99.0))
+                pub.put("events", Event(t=0.0, kind="warm-up", detail="x"))
+                return bool(got) and bool(events)
+
+            assert wait_for(warm, 30.0)
+            got.clear()
+            events.clear()
+            puts0 = pub.puts["state"]
             for i in range(5):
                 pub.put("state", state(100.0 + i))
             pub.put("events", Event(t=1.0, kind="gnss.lost", detail="x"))
             pub.put("diagnostics", Diagnostics(t=2.0, devices={"imu": {"state": "ok"}}))
-            assert wait_for(lambda: len(got) == 5)
-            assert [s.t for s in got] == [100.0, 101.0, 102.0, 103.0, 104.0]
-            assert got[0] == state(100.0)  # JSON round trip is lossless
-            assert wait_for(lambda: len(events) == 1) and events[0][0] == "test-car"
+            # (a warm-up put still in flight may arrive after the clear: t = 99 / kind warm-up)
+            real = lambda: [s for s in got if s.t != 99.0]  # noqa: E731
+            assert wait_for(lambda: len(real()) == 5, 30.0)
+            assert [s.t for s in real()] == [100.0, 101.0, 102.0, 103.0, 104.0]
+            assert real()[0] == state(100.0)  # JSON round trip is lossless
+            lost = lambda: [e for e in events if e[1].kind == "gnss.lost"]  # noqa: E731
+            assert wait_for(lambda: len(lost()) == 1) and lost()[0][0] == "test-car"
             latest = c.latest_state()
             assert latest is not None and latest.t == 104.0
             diag = c.latest("diagnostics")
@@ -65,9 +77,9 @@ def test_put_query_liveliness_and_close() -> None:
             with NavClient(ep, vehicle="*") as c2:
                 # a separate session: with a liveliness subscriber in the same client session, zenoh
                 # 1.x sometimes answers a liveliness get with nothing (seen here under load)
-                assert c2.alive() == ["test-car"]
+                assert wait_for(lambda: c2.alive() == ["test-car"])
             assert wait_for(lambda: ("test-car", True) in alive)
-            assert pub.puts["state"] == 5 and pub.queries >= 2
+            assert pub.puts["state"] == puts0 + 5 and pub.queries >= 2
             pub.close()
             assert wait_for(lambda: ("test-car", False) in alive), alive
     finally:
@@ -91,9 +103,7 @@ def test_encoding_carries_schema_name() -> None:
                 done.set()
 
             c._subs.append(c.session.declare_subscriber("navd/car-1/state", cb))
-            time.sleep(0.3)
-            pub.put("state", state(1.0))
-            assert done.wait(3)
+            assert wait_for(lambda: (pub.put("state", state(1.0)), done.is_set())[1], 30.0)
             assert encs[0] == "application/json;navd.NavState"
     finally:
         pub.close()
@@ -113,8 +123,7 @@ def test_zenoh_table_is_passed_through_and_checked() -> None:
     pub.open()
     try:
         with NavClient(f"tcp/127.0.0.1:{port}") as c:
-            time.sleep(0.2)
-            assert c.alive() == ["car-1"]
+            assert wait_for(lambda: c.alive() == ["car-1"])
     finally:
         pub.close()
     with pytest.raises(ConfigError, match=r"\[zenoh\] scouting.multicast.enabld"):
@@ -153,7 +162,8 @@ def test_navd_watch_shows_vehicles_and_fails_clearly_without_daemon() -> None:
 
     def feed() -> None:
         i = 0
-        while not stop.wait(0.02):  # 50 Hz per vehicle
+        t_next = time.monotonic()
+        while not stop.wait(max(0.0, (t_next := t_next + 0.02) - time.monotonic())):  # 50 Hz, absolute deadlines
             i += 1
             for p in pubs:
                 p.put("state", state(float(i)))

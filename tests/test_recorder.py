@@ -112,14 +112,15 @@ def test_flush_puts_data_on_disk_before_close(tmp_path: Path) -> None:
 
 def test_maybe_flush_on_time(tmp_path: Path) -> None:
     out = tmp_path / "t.mcap"
-    rec = McapRecorder(out, flush_interval_s=0.05)
+    now = [100.0]
+    rec = McapRecorder(out, flush_interval_s=0.05, clock=lambda: now[0])
     rec.write("/imu", _imu(0), 0)
+    flushes = rec.flushes
+    now[0] += 0.049
     assert not rec.maybe_flush()
-    import time
-
-    time.sleep(0.06)
-    assert rec.maybe_flush()
-    assert rec.flushes >= 2
+    now[0] += 0.001  # the interval has passed on the injected clock
+    assert rec.maybe_flush() and rec.flushes == flushes + 1
+    assert not rec.maybe_flush()  # and it counts from that flush
     rec.close()
 
 

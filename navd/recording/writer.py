@@ -14,6 +14,7 @@ import json
 import logging
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -82,6 +83,7 @@ class McapRecorder:
         compression: str = "zstd",
         chunk_size: int = 512 * 1024,
         flush_interval_s: float | None = 1.0,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if compression not in _COMPRESSION:
             raise ValueError(f"compression: {compression!r} is not one of {', '.join(_COMPRESSION)}")
@@ -93,7 +95,8 @@ class McapRecorder:
         self.counts: dict[str, int] = {}
         self.flushes = 0
         self._closed = False
-        self._last_flush = time.monotonic()
+        self.clock = clock  # for flush_interval_s [s]; injectable for tests
+        self._last_flush = clock()
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.part_path, "wb")  # noqa: SIM115 - closed in close()
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression])
@@ -188,7 +191,7 @@ class McapRecorder:
         """Flush and fsync if ``flush_interval_s`` has passed since the last flush."""
         if self.flush_interval_s is None or self._closed:
             return False
-        if time.monotonic() - self._last_flush >= self.flush_interval_s:
+        if self.clock() - self._last_flush >= self.flush_interval_s:
             self.flush()
             return True
         return False
@@ -200,7 +203,7 @@ class McapRecorder:
         self._writer.flush()
         os.fsync(self._file.fileno())
         self.flushes += 1
-        self._last_flush = time.monotonic()
+        self._last_flush = self.clock()
 
     @property
     def bytes_written(self) -> int:
