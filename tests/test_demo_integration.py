@@ -65,10 +65,18 @@ class Probe:
         counts = self.seen("count")
         return int(counts[-1]["states"]) if counts else 0
 
+    def end(self) -> None:
+        """Close the probe's stdin: it prints its summary and exits (killed if it does not)."""
+        if self.p.stdin is not None and not self.p.stdin.closed:
+            self.p.stdin.close()
+        try:
+            self.p.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            self.p.kill()
+            self.p.wait(30)
+
     def finish(self) -> list[dict[str, Any]]:
-        assert self.p.stdin is not None
-        self.p.stdin.close()
-        self.p.wait(timeout=30)
+        self.end()
         self._th.join(30)
         return list(self.obs)
 
@@ -128,7 +136,7 @@ def test_demo_zenoh_outage_sigterm(tmp_path: Path) -> None:
     demo = start_demo(tmp_path, ep, vehicle, rec_dir, "--fault", f"gnss-silence@{SILENCE[0]:g}:{SILENCE[1]:g}")
     try:
         # until the filter is back from the outage (it may gate the first fixes), however slow the machine
-        back = wait_until(lambda: outage_and_back(modes_of(probe.obs)), 240, step=0.2)
+        back = wait_until(lambda: outage_and_back(modes_of(probe.obs)), 400, step=0.2)
         # and the queryables were asked with the state known (the probe asks every second)
         wait_until(lambda: any(x["what"] == "state" and x["replies"] == 1 for x in probe.seen("query")), 30)
         rc, took, summary = stop_demo(demo)
@@ -137,6 +145,7 @@ def test_demo_zenoh_outage_sigterm(tmp_path: Path) -> None:
     finally:
         if demo.poll() is None:
             demo.kill()
+        probe.end()
     obs = probe.finish()
     stderr = (tmp_path / f"{vehicle}.stderr").read_text()
     assert back, modes_of(obs)
@@ -222,11 +231,18 @@ def _sigkill_then_restart(tmp_path: Path, disk: Path, small_fs: bool) -> None:
     # --- run 1: killed without warning
     ep = f"tcp/127.0.0.1:{free_port()}"
     demo = start_demo(tmp_path, ep, "itest-b", disk)
-    assert wait_until(lambda: any(disk.glob("*.mcap.part")), 60)
-    time.sleep(6.0)  # some seconds of recording (their count is checked on the recovered file, not after this)
-    t_kill_ns = time.monotonic_ns()
-    demo.send_signal(signal.SIGKILL)
-    demo.wait(10)
+    try:
+        # the start-up of a demo takes long on a busy machine: generous timeouts, no fixed schedule
+        assert wait_until(lambda: any(disk.glob("*.mcap.part")), 240)
+        # some seconds of flushed recording (~25 kB/s; the count is checked on the recovered file)
+        assert wait_until(lambda: sum(p.stat().st_size for p in disk.glob("*.mcap.part")) > 250_000, 240)
+        t_kill_ns = time.monotonic_ns()
+        demo.send_signal(signal.SIGKILL)
+        demo.wait(30)
+    finally:
+        if demo.poll() is None:
+            demo.kill()
+            demo.wait(30)
     parts = list(disk.glob("*.mcap.part"))
     assert len(parts) == 1
     final_name = parts[0].name[: -len(".part")]
@@ -236,19 +252,19 @@ def _sigkill_then_restart(tmp_path: Path, disk: Path, small_fs: bool) -> None:
     probe = Probe(ep, "itest-c")
     demo = start_demo(tmp_path, ep, "itest-c", disk, "--fault", "imu-unplug@6:2")
     try:
-        assert wait_until(lambda: (disk / final_name).exists() and not parts[0].exists(), 60)
+        assert wait_until(lambda: (disk / final_name).exists() and not parts[0].exists(), 240)
         # past the unplug (6-8 s) and back with states flowing
         assert wait_until(lambda: any(e["kind"] == "imu.restored" for e in probe.seen("event")), 120)
         n0 = probe.states()
-        assert wait_until(lambda: probe.states() > n0 + 100, 60)
+        assert wait_until(lambda: probe.states() > n0 + 100, 180)
         if small_fs:
             st = os.statvfs(disk)
             free = st.f_bavail * st.f_frsize
             with open(disk / "filler", "wb") as f:  # someone else fills the disk
                 f.write(b"\0" * max(0, free - 48 * 1024))
-            assert wait_until(lambda: any(e["kind"] == "recording.stopped" for e in probe.seen("event")), 60)
+            assert wait_until(lambda: any(e["kind"] == "recording.stopped" for e in probe.seen("event")), 180)
             n0 = probe.states()
-            assert wait_until(lambda: probe.states() > n0 + 150, 60)  # navigation goes on
+            assert wait_until(lambda: probe.states() > n0 + 150, 180)  # navigation goes on
             assert wait_until(lambda: any(x.get("recorder") == "stopped" and x["devices"]["imu"] == "ok"
                                           for x in probe.seen("query") if x["what"] == "diagnostics"), 30)
         rc, took, summary = stop_demo(demo)
@@ -256,6 +272,7 @@ def _sigkill_then_restart(tmp_path: Path, disk: Path, small_fs: bool) -> None:
     finally:
         if demo.poll() is None:
             demo.kill()
+        probe.end()
     obs = probe.finish()
     stderr = (tmp_path / "itest-c.stderr").read_text()
     assert rc == 0 and took < 2.0, (rc, took, stderr[-3000:])

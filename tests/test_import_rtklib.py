@@ -43,6 +43,12 @@ def drive(tmp_path_factory: pytest.TempPathFactory) -> Recording:
     return open_recording(out)
 
 
+@pytest.fixture(scope="module")
+def imu_tag() -> tuple[rtklib.ImuLog, rtklib.TagInfo]:
+    """The IMU CSV and its .tag, read once for the clock tests."""
+    return rtklib.read_imu_csv(IMU), rtklib.read_tag(IMU.with_name(IMU.name + ".tag"))
+
+
 def test_counts_rates_and_monotonic_times(drive: Recording, caplog: pytest.LogCaptureFixture) -> None:
     s = drive.summary
     n_lines = sum(1 for _ in IMU.open())
@@ -179,9 +185,8 @@ def test_bundled_drive_is_the_import_of_the_bundled_source(drive: Recording) -> 
         "navd/data/rtklibexplorer-drive-0708/gnss_1934_sf.pos --out navd/data/drive_0708.mcap")
 
 
-def test_tag_clock_fit() -> None:
-    imu = rtklib.read_imu_csv(IMU)
-    tag = rtklib.read_tag(IMU.with_name(IMU.name + ".tag"))
+def test_tag_clock_fit(imu_tag: tuple[rtklib.ImuLog, rtklib.TagInfo]) -> None:
+    imu, tag = imu_tag
     assert tag.records == 37632 and tag.last_tick_ms == 548731
     assert tag.start_day_s == pytest.approx(T_TAG)
     fit = rtklib.tag_clock_fit(imu, tag)
@@ -192,9 +197,9 @@ def test_tag_clock_fit() -> None:
     assert 120 < fit["intercept_ms"] < 160  # line 2 arrived at tick 146
 
 
-def test_upstream_clock_and_time_offset_option(tmp_path: Path) -> None:
-    imu = rtklib.read_imu_csv(IMU)
-    tag = rtklib.read_tag(IMU.with_name(IMU.name + ".tag"))
+def test_upstream_clock_and_time_offset_option(tmp_path: Path,
+                                               imu_tag: tuple[rtklib.ImuLog, rtklib.TagInfo]) -> None:
+    imu, tag = imu_tag
     t = rtklib.imu_times_day_s(imu, tag, -0.125, clock="upstream")
     # Upstream's rescale: first kept line at the tag start, last kept line at start + last tag tick.
     assert t[0] == pytest.approx(T_TAG - 0.125, abs=1e-9)
