@@ -264,7 +264,8 @@ def _sigkill_then_restart(tmp_path: Path, disk: Path, small_fs: bool) -> None:
                 f.write(b"\0" * max(0, free - 48 * 1024))
             assert wait_until(lambda: any(e["kind"] == "recording.stopped" for e in probe.seen("event")), 180)
             n0 = probe.states()
-            assert wait_until(lambda: probe.states() > n0 + 150, 180)  # navigation goes on
+            # navigation goes on (the count line lags up to 1 s: n0 may be ~50 states before the stop)
+            assert wait_until(lambda: probe.states() > n0 + 300, 180)
             assert wait_until(lambda: any(x.get("recorder") == "stopped" and x["devices"]["imu"] == "ok"
                                           for x in probe.seen("query") if x["what"] == "diagnostics"), 30)
         rc, took, summary = stop_demo(demo)
