@@ -29,10 +29,10 @@ from typing import Any
 
 import numpy as np
 
-from navd.config import Config
+from navd.config import Config, filter_params
 from navd.estimation.base import FilterSetup
 from navd.estimation.engine.engine import Engine
-from navd.estimation.filters.planar_ukf import BG, PSI, VX, VY, UkfFilter
+from navd.estimation.filters.planar_ukf import BG, PSI, VX, VY, UkfFilter, UkfParams
 from navd.estimation.geo import LocalFrame
 from navd.estimation.noise import ImuNoise
 from navd.model.samples import Event, ImuSample, NavState
@@ -42,8 +42,8 @@ def _ukf_pair(steps: int = 3000) -> dict[str, Any]:
     from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
     cfg = Config()
-    setup = FilterSetup(50.0, 1, ImuNoise.from_config(cfg.noise), LocalFrame(), cfg)
-    ours = UkfFilter(setup)
+    setup = FilterSetup(50.0, 1, ImuNoise.from_config(cfg.noise), LocalFrame(), filter_params(cfg, "ukf"))
+    ours = UkfFilter(setup, setup.params_as(UkfParams))
     dt = 0.02
     rng = np.random.default_rng(0)
     x0 = np.array([0.01, -0.02, 0.0, 0.0, 5.0, 0.0, 0.001, 0.0, 0.3])

@@ -23,12 +23,12 @@ import time
 import numpy as np
 
 from navd.config import from_dict
+from navd.config.filters import ins_params as params_from_config
 from navd.data import bundled_drive_path
 from navd.estimation.alignment import mounting_matrix
 from navd.estimation.base import FilterSetup, ImuStep
 from navd.estimation.filters.ins.filter import InsFilter
 from navd.estimation.filters.ins.mechanization import Nominal, mechanise
-from navd.estimation.filters.ins.params import params_from_config
 from navd.estimation.filters.ins.rotations import euler_to_quat
 from navd.estimation.filters.ins.runner import InsRunner
 from navd.estimation.filters.ins.ukf import InsUkfFilter
@@ -76,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     origin = LocalFrame(fix.lat_deg, fix.lon_deg, fix.alt_m or 0.0)  # type: ignore[arg-type]
     noise = ImuNoise(p.accel_vrw_mps_sqrts, p.gyro_arw_rad_sqrts, p.accel_bias_sigma_mps2, p.gyro_bias_sigma_radps,
                      p.accel_bias_tau_s, p.gyro_bias_tau_s)
-    flt = (InsUkfFilter if a.ukf else InsFilter)(FilterSetup(50.0, 0, noise, origin, cfg), params=p)
+    flt = (InsUkfFilter if a.ukf else InsFilter)(FilterSetup(50.0, 0, noise, origin, p))
     flt.initialize_nominal(imu[0].t, Nominal(lat=math.radians(fix.lat_deg), lon=math.radians(fix.lon_deg),  # type: ignore[arg-type]
                                              h=fix.alt_m or 0.0, v=(0.0, 0.0, 0.0), q=euler_to_quat(0.0, 0.0, 0.0)),
                            flt.kf.default_sigmas(1.0, 0.1, 0.02, 0.1))

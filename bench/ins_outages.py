@@ -24,9 +24,9 @@ import numpy as np
 
 from navd.analysis.metrics import EnuOrigin, Track, score_window, summarize
 from navd.config import from_dict
+from navd.config.filters import ins_params as params_from_config
 from navd.data import bundled_drive_path
 from navd.estimation.alignment import mounting_matrix
-from navd.estimation.filters.ins.params import params_from_config
 from navd.estimation.filters.ins.runner import InsRunner, Output
 from navd.model.samples import GnssFix, ImuSample, ReferencePose, WheelSpeed
 from navd.recording.reader import open_recording

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from navd.config import Config
+from navd.config import Config, filter_params
 from navd.estimation.base import FilterSetup, create_filter, filter_names, gate_test, register_filter
 from navd.estimation.filters.pf import ParticleCore, systematic_resample
 from navd.estimation.filters.planar import (
@@ -16,13 +16,16 @@ from navd.estimation.filters.planar import (
     IkfDistanceRule,
     KpkaCore,
     LkfCore,
+    PlanarParams,
     kpka_gain,
 )
 from navd.estimation.filters.planar_ukf import UnscentedCore
+from navd.estimation.filters.registry import unregister_filter
 from navd.estimation.geo import LocalFrame
 from navd.estimation.noise import ImuNoise
 
-PARAMS = Config().lkf
+PARAMS = filter_params(Config(), "lkf")
+assert isinstance(PARAMS, PlanarParams)
 
 
 def _noise(accel_density: float) -> ImuNoise:
@@ -151,7 +154,7 @@ def test_kpka_detects_the_moment_acceleration_starts_to_change() -> None:
 
 
 def test_kpka_adds_f_to_the_gain_after_t_d() -> None:
-    params = dataclasses.replace(Config().lkf, kpka_a=0.3, kpka_b_per_s2=0.5, kpka_detect_mps2=0.5)
+    params = dataclasses.replace(PARAMS, kpka_a=0.3, kpka_b_per_s2=0.5, kpka_detect_mps2=0.5)
     noise = _noise(0.05)
     plain, kp = LkfCore(noise, params), KpkaCore(noise, params, 50.0)
     for c in (plain, kp):
@@ -246,15 +249,31 @@ def test_particle_filter_converges_to_the_ukf_on_a_gaussian_case() -> None:
 
 # --- registry and gate -------------------------------------------------------------------------
 
+def _setup(cfg: Config, name: str) -> FilterSetup:
+    return FilterSetup(50.0, 1, ImuNoise.from_config(cfg.noise), LocalFrame(), filter_params(cfg, name))
+
+
 def test_every_builtin_filter_is_created_by_name() -> None:
-    setup = FilterSetup(50.0, 1, ImuNoise.from_config(Config().noise), LocalFrame(), Config())
-    for name in ("lkf", "kpka", "ikf", "ekf", "aekf", "ukf", "pf"):
-        assert name in filter_names()
-        assert create_filter(name, setup).name == name
+    cfg = Config()
+    for name in filter_names():
+        assert create_filter(name, _setup(cfg, name)).name == name
     with pytest.raises(KeyError, match="unknown filter"):
-        create_filter("nope", setup)
-    register_filter("test-alias", lambda s: create_filter("ekf", s))
-    assert create_filter("test-alias", setup).name == "ekf"
+        create_filter("nope", _setup(cfg, "lkf"))
+    register_filter("test-alias", lambda s: create_filter("ekf", s), PlanarParams)
+    try:
+        assert "test-alias" in filter_names()
+        assert create_filter("test-alias", _setup(cfg, "test-alias")).name == "ekf"
+    finally:
+        unregister_filter("test-alias")
+    assert "test-alias" not in filter_names()
+
+
+def test_a_filter_refuses_another_filters_params() -> None:
+    cfg = Config()
+    with pytest.raises(TypeError, match="needs FilterSetup.params of type PlanarParams, got UkfParams"):
+        create_filter("lkf", _setup(cfg, "ukf"))
+    with pytest.raises(TypeError, match="got NoneType"):
+        create_filter("ins", FilterSetup(50.0, 1, ImuNoise.from_config(cfg.noise), LocalFrame()))
 
 
 def test_gate_test_ratio_convention() -> None:

@@ -13,6 +13,11 @@ FORBIDDEN = {
     "tomllib", "shutil", "select", "signal", "sys", "random",
 }
 FORBIDDEN_CALLS = {"open", "print", "input"}
+# what the library may import from the rest of navd: the pure data model
+ALLOWED_NAVD = ("navd.estimation", "navd.model.samples", "navd.model.constants")
+# the engine is where the configuration meets the library (it builds each filter's parameters);
+# loader.py is the daemon's engine picker (it logs the placeholder fallback), not estimation code
+SEAM = {"engine/engine.py": {"navd.config"}, "engine/loader.py": {"navd.config", "logging"}}
 
 
 def _modules() -> list[Path]:
@@ -23,8 +28,10 @@ def _modules() -> list[Path]:
 def test_estimation_modules_import_nothing_impure() -> None:
     files = _modules()
     assert len(files) >= 10
+    root_dir = Path(navd.estimation.__file__).parent
     bad: list[str] = []
     for path in files:
+        seam = SEAM.get(path.relative_to(root_dir).as_posix(), set())
         tree = ast.parse(path.read_text(encoding="utf-8"))
         for node in ast.walk(tree):
             names: list[str] = []
@@ -34,9 +41,11 @@ def test_estimation_modules_import_nothing_impure() -> None:
                 names = [node.module]
             for n in names:
                 root = n.split(".")[0]
+                if n in seam:
+                    continue
                 if root in FORBIDDEN:
                     bad.append(f"{path.name}: import {n}")
-                if n.startswith("navd.") and not n.startswith("navd.estimation") and n != "navd.model.samples":
+                if n.startswith("navd.") and not n.startswith(ALLOWED_NAVD):
                     bad.append(f"{path.name}: import {n} (outside the estimation library)")
             if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in FORBIDDEN_CALLS:
                 bad.append(f"{path.name}:{node.lineno}: call {node.func.id}()")
@@ -49,3 +58,16 @@ def test_inspection_catches_a_forbidden_import(tmp_path: Path) -> None:
     roots = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
     roots |= {n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
     assert roots <= FORBIDDEN and roots == {"time", "mcap"}
+
+
+def test_filters_never_see_the_config() -> None:
+    """No filter module names the Config (its parameters come in FilterSetup.params)."""
+    import dataclasses
+
+    from navd.estimation.base import FilterSetup
+
+    assert "config" not in {f.name for f in dataclasses.fields(FilterSetup)}
+    filters = Path(navd.estimation.__file__).parent / "filters"
+    bad = [p.name for p in filters.rglob("*.py")
+           if any(w in p.read_text(encoding="utf-8") for w in ("setup.config", "hasattr(", "getattr(cfg"))]
+    assert not bad, bad

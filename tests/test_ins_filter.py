@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from navd.config import Config
+from navd.config import Config, filter_params
 from navd.estimation.base import FilterSetup, GnssMeasurement, ImuStep, InitialState, create_filter
 from navd.estimation.filters.ins import InsFilter, InsUkfFilter
 from navd.estimation.geo import LocalFrame
@@ -20,7 +20,7 @@ ORIGIN = LocalFrame(40.0, -105.0, 1600.0)
 
 def _setup() -> FilterSetup:
     cfg = Config()
-    return FilterSetup(50.0, 1, ImuNoise.from_config(cfg.noise), ORIGIN, cfg, np.zeros(3))
+    return FilterSetup(50.0, 1, ImuNoise.from_config(cfg.noise), ORIGIN, filter_params(cfg, "ins"), np.zeros(3))
 
 
 def _init(heading: float, heading_std: float, vel: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> InitialState:

@@ -21,14 +21,14 @@ DEG = math.pi / 180
 def _setup(p: InsParams) -> FilterSetup:
     noise = ImuNoise(p.accel_vrw_mps_sqrts, p.gyro_arw_rad_sqrts, p.accel_bias_sigma_mps2, p.gyro_bias_sigma_radps,
                      p.accel_bias_tau_s, p.gyro_bias_tau_s)
-    return FilterSetup(rate_hz=50.0, seed=0, noise=noise, origin=LocalFrame(40.0, -105.0, 1600.0))
+    return FilterSetup(rate_hz=50.0, seed=0, noise=noise, origin=LocalFrame(40.0, -105.0, 1600.0), params=p)
 
 
 def test_ten_minute_standstill_has_no_position_or_heading_drift() -> None:
     """Engine protocol at a stop: set_stationary, then ZVU + zero-rate every 0.2 s, no GNSS position."""
     rng = np.random.default_rng(11)
     p = InsParams()
-    flt = InsFilter(_setup(p), params=p)
+    flt = InsFilter(_setup(p))
     lat, lon, h = math.radians(40.0), math.radians(-105.0), 1600.0
     roll, pitch, yaw = 0.02, -0.05, 1.2  # parked on a slope
     flt.initialize_nominal(0.0, Nominal(lat=lat, lon=lon, h=h, q=euler_to_quat(roll, pitch, yaw)),
@@ -70,7 +70,7 @@ def test_ten_minute_standstill_has_no_position_or_heading_drift() -> None:
 def test_without_holds_the_heading_would_drift() -> None:
     """The same stop without ZVU/zero-rate updates: the unknown gyro bias turns the heading (guards the test above)."""
     p = InsParams()
-    flt = InsFilter(_setup(p), params=p)
+    flt = InsFilter(_setup(p))
     lat = math.radians(40.0)
     flt.initialize_nominal(0.0, Nominal(lat=lat, lon=math.radians(-105.0), h=1600.0, q=euler_to_quat(0.0, 0.0, 1.2)),
                            flt.kf.default_sigmas(1.0, 0.1, 0.5 * DEG, 1.0 * DEG))

@@ -10,6 +10,7 @@ import pytest
 from navd.analysis import metrics
 from navd.analysis.metrics import EnuOrigin, Track, score_window, summarize
 from navd.estimation.base import FilterSetup, GnssMeasurement, ImuStep, InitialState, create_filter
+from navd.estimation.filters.baseline import BaselineParams
 from navd.estimation.geo import LocalFrame
 from navd.estimation.noise import ImuNoise
 from navd.study import outages
@@ -166,7 +167,8 @@ def test_motion_span() -> None:
 
 
 def _setup() -> FilterSetup:
-    return FilterSetup(rate_hz=50.0, seed=1, noise=ImuNoise(0.001, 0.001, 0.01, 0.001, 300.0, 300.0), origin=LocalFrame())
+    return FilterSetup(rate_hz=50.0, seed=1, noise=ImuNoise(0.001, 0.001, 0.01, 0.001, 300.0, 300.0), origin=LocalFrame(),
+                       params=BaselineParams())
 
 
 def _fix(t: float, pos: list[float], vel: list[float] | None) -> GnssMeasurement:

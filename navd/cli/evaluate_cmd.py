@@ -11,21 +11,15 @@ import sys
 from typing import Any
 
 from navd import config as cfg
+from navd.estimation.filters.registry import FILTER_MODULES, filter_names
 from navd.model.errors import UsageError
-
-# Table column order: the bar first, then the thesis' filters, then the 3-D INS.
-DEFAULT_FILTERS = ("baseline", "lkf", "kpka", "ikf", "ekf", "aekf", "ukf", "pf", "ins", "ins-ukf")
 
 
 def available_filters() -> list[str]:
-    """The default filters whose module exists in this build."""
-    from navd.estimation import base
-
-    modules = {**base._BUILTIN_MODULES, **base.PLUGIN_MODULES}
+    """The declared filters whose module exists in this build, in the registry's (table) order."""
     out = []
-    for name in DEFAULT_FILTERS:
-        mod = modules.get(name)
-        spec = importlib.util.find_spec(mod) if mod is not None else None
+    for name, mod in FILTER_MODULES.items():
+        spec = importlib.util.find_spec(mod)
         # a directory without __init__.py is a namespace package: nothing registers there yet
         if spec is not None and spec.origin not in (None, "namespace"):
             out.append(name)
@@ -40,9 +34,10 @@ def _filters(text: list[str] | None) -> list[str]:
         names += [x.strip() for x in part.split(",") if x.strip()]
     if names == ["all"]:
         return available_filters()
-    unknown = [n for n in names if n not in cfg.FILTER_NAMES]
+    known = filter_names()
+    unknown = [n for n in names if n not in known]
     if unknown:
-        raise UsageError(f"--filters: unknown filter {unknown[0]!r} (known: {', '.join(cfg.FILTER_NAMES)})")
+        raise UsageError(f"--filters: unknown filter {unknown[0]!r} (known: {', '.join(known)})")
     return list(dict.fromkeys(names))
 
 
@@ -55,7 +50,8 @@ def register(sub: Any) -> None:
         "recording's /reference. Prints one table per outage length with filters as columns.",
     )
     p.add_argument("recording", metavar="IN.mcap", help="recording with /imu, /gnss/fix and /reference")
-    p.add_argument("--filters", nargs="+", metavar="F", help="filters, comma or space separated (default: all available)")
+    p.add_argument("--filters", nargs="+", metavar="F",
+                   help=f"filters, comma or space separated, of {', '.join(filter_names())} (default: all available)")
     p.add_argument("--outage-length", nargs="+", type=float, metavar="S", default=None,
                    help="outage lengths in s (default: 10 30 60)")
     p.add_argument("--outage-starts", default="auto", metavar="auto|T,...",

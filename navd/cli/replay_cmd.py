@@ -8,6 +8,7 @@ import sys
 from typing import Any
 
 from navd import config as cfgmod
+from navd.estimation.filters.registry import filter_names
 from navd.model.errors import UsageError
 
 
@@ -16,7 +17,7 @@ def register(sub: Any) -> None:
         "replay", help="re-run a recording's raw bytes (or samples) through the decoders and the engine")
     p.add_argument("input", metavar="IN.mcap", nargs="+",
                    help="recording (finished, .part or cut); several files of one daemon session in order")
-    p.add_argument("--filter", choices=cfgmod.FILTER_NAMES, help="filter to run (default: the recording's)")
+    p.add_argument("--filter", choices=filter_names(), help="filter to run (default: the recording's)")
     p.add_argument("--config", metavar="PATH", help="configuration to use instead of the recording's stored one")
     p.add_argument("--outage", action="append", default=[], metavar="T0:T1",
                    help="withhold GNSS between T0 and T1 seconds after the first sample (repeatable)")

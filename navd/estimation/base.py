@@ -19,8 +19,10 @@ Frames and units
 Life cycle (driven by :mod:`navd.estimation.engine.engine`, always in sensor-time order)
 ------------------------------------------------------------------------
 1. ``flt = create_filter(name, setup)`` where ``setup`` is a :class:`FilterSetup`
-   (rate, seed, SI noise, the full navd Config object as ``setup.config`` for
-   filter-specific sections, lever arm, origin).
+   (rate, seed, SI noise, origin, the filter's own frozen parameter object as
+   ``setup.params``, lever arm).  The config layer builds ``params``
+   (``navd.config.filter_params(config, name)``); a filter reads only it and
+   never sees the Config.
 2. ``flt.initialize(init)`` once, with an :class:`InitialState` from the
    alignment (roll/pitch from gravity, heading if known, biases learnt at
    standstill, position/velocity from the first admitted GNSS fix).
@@ -63,30 +65,35 @@ math/dataclasses/typing) only; no I/O, clock, asyncio, serial, zenoh or mcap.
 
 Registration
 ------------
-``register_filter(name, factory)`` adds a filter; ``factory(setup) -> NavFilter``.
-Built-in names (``lkf kpka ikf ekf aekf ukf pf``) register on first use;
-plug-in names (``ins``, ``ins-ukf``, ``baseline``) are looked up by importing
-the module listed in :data:`PLUGIN_MODULES`, which must call
-``register_filter`` at import time.
+:mod:`navd.estimation.filters.registry` is the one list of filter names
+(``FILTER_MODULES``: name -> module that registers it on first use).  A filter
+module calls ``register_filter(name, factory, params_type)`` at import time;
+``params_type`` is its :class:`FilterParams` subclass.
 """
 
 from __future__ import annotations
 
 import copy as _copy
-import importlib
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TypeVar
 
 import numpy as np
 
+from navd.estimation.filters.registry import (
+    FILTER_MODULES,
+    create_filter,
+    filter_names,
+    filter_params_type,
+    register_filter,
+)
 from navd.estimation.geo import LocalFrame
 from navd.estimation.noise import ImuNoise
 from navd.model.constants import STANDARD_GRAVITY_MPS2
 
 __all__ = [
-    "PLUGIN_MODULES",
+    "FILTER_MODULES",
+    "FilterParams",
     "FilterSetup",
     "GnssMeasurement",
     "ImuStep",
@@ -97,6 +104,7 @@ __all__ = [
     "UpdateResult",
     "create_filter",
     "filter_names",
+    "filter_params_type",
     "gate_test",
     "register_filter",
 ]
@@ -221,22 +229,39 @@ class NavSolution:
     extra: dict[str, float] = field(default_factory=dict)
 
 
+class FilterParams:
+    """Base of every filter's frozen parameter dataclass (SI units; built by the config layer)."""
+
+    __slots__ = ()
+
+
+P = TypeVar("P", bound=FilterParams)
+
+
 @dataclass(frozen=True)
 class FilterSetup:
     """Everything a filter factory gets.
 
-    ``config`` is the resolved navd Config (duck-typed here so the library does
-    not import the I/O side); filters read their own section from it, e.g.
-    ``setup.config.ukf``.  ``noise`` is already in SI (:mod:`navd.estimation.noise`).
+    ``params`` is the filter's own frozen parameter object (a :class:`FilterParams`
+    subclass, ``navd.config.filter_params`` builds it); a filter reads it with
+    :meth:`params_as`, which fails when it is missing or of another filter.
+    ``noise`` is already in SI (:mod:`navd.estimation.noise`).
     """
 
     rate_hz: float
     seed: int
     noise: ImuNoise
     origin: LocalFrame
-    config: Any = None
+    params: FilterParams | None = None
     lever_arm_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     gravity_mps2: float = STANDARD_GRAVITY_MPS2
+
+    def params_as(self, cls: type[P]) -> P:
+        """``params`` as ``cls``; TypeError when it is missing or another filter's."""
+        if not isinstance(self.params, cls):
+            got = type(self.params).__name__
+            raise TypeError(f"this filter needs FilterSetup.params of type {cls.__name__}, got {got}")
+        return self.params
 
 
 class NavFilter:
@@ -293,53 +318,6 @@ class NavFilter:
 
     def _event(self, kind: str, detail: str) -> None:
         self._events.append((kind, detail))
-
-
-Factory = Callable[[FilterSetup], NavFilter]
-
-_REGISTRY: dict[str, Factory] = {}
-
-# Built-in filters: module that registers them on import.
-_BUILTIN_MODULES: dict[str, str] = {
-    "lkf": "navd.estimation.filters.planar",
-    "kpka": "navd.estimation.filters.planar",
-    "ikf": "navd.estimation.filters.planar",
-    "ekf": "navd.estimation.filters.planar",
-    "aekf": "navd.estimation.filters.planar",
-    "ukf": "navd.estimation.filters.planar_ukf",
-    "pf": "navd.estimation.filters.pf",
-}
-# Filters built elsewhere; the module must call register_filter(name, ...) on import.
-PLUGIN_MODULES: dict[str, str] = {
-    "ins": "navd.estimation.filters.ins",
-    "ins-ukf": "navd.estimation.filters.ins",
-    "baseline": "navd.estimation.filters.baseline",
-}
-
-
-def register_filter(name: str, factory: Factory) -> None:
-    """Register (or replace) a filter factory under ``name``."""
-    _REGISTRY[name] = factory
-
-
-def filter_names() -> list[str]:
-    """Names that can be created (registered or importable)."""
-    names = set(_REGISTRY) | set(_BUILTIN_MODULES) | set(PLUGIN_MODULES)
-    return sorted(names)
-
-
-def create_filter(name: str, setup: FilterSetup) -> NavFilter:
-    """A new filter by name; KeyError naming the known filters if unknown."""
-    if name not in _REGISTRY:
-        module = _BUILTIN_MODULES.get(name) or PLUGIN_MODULES.get(name)
-        if module is not None:
-            try:
-                importlib.import_module(module)
-            except ImportError as e:
-                raise KeyError(f"filter {name!r} is not available ({e})") from None
-    if name not in _REGISTRY:
-        raise KeyError(f"unknown filter {name!r} (known: {', '.join(filter_names())})")
-    return _REGISTRY[name](setup)
 
 
 def gate_test(kind: str, innov: np.ndarray, S: np.ndarray, gate_sigma: float) -> UpdateResult:

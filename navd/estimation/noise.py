@@ -25,7 +25,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Protocol
+
+
+class AllanTerms(Protocol):
+    """What :meth:`ImuNoise.from_config` reads (the ``[noise]`` config section has these fields)."""
+
+    accel_vrw_mps_sqrth: float
+    gyro_arw_deg_sqrth: float
+    accel_bias_instability_mps2: float
+    gyro_bias_instability_degph: float
+    accel_bias_tau_s: float
+    gyro_bias_tau_s: float
+    vehicle_accel_density_mps2_sqrthz: float
+    vehicle_accel_bias_std_mps2: float
+    vehicle_accel_bias_tau_s: float
+    vehicle_gyro_density_degps_sqrthz: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,7 +86,7 @@ class ImuNoise:
         )
 
     @classmethod
-    def from_config(cls, noise: Any) -> ImuNoise:
+    def from_config(cls, noise: AllanTerms) -> ImuNoise:
         """From a ``[noise]`` config section (navd.config.NoiseConfig)."""
         return cls.from_allan(
             noise.accel_vrw_mps_sqrth,
@@ -80,10 +95,10 @@ class ImuNoise:
             noise.gyro_bias_instability_degph,
             noise.accel_bias_tau_s,
             noise.gyro_bias_tau_s,
-            getattr(noise, "vehicle_accel_density_mps2_sqrthz", 0.0),
-            getattr(noise, "vehicle_accel_bias_std_mps2", 0.0),
-            getattr(noise, "vehicle_accel_bias_tau_s", 60.0),
-            getattr(noise, "vehicle_gyro_density_degps_sqrthz", 0.0),
+            noise.vehicle_accel_density_mps2_sqrthz,
+            noise.vehicle_accel_bias_std_mps2,
+            noise.vehicle_accel_bias_tau_s,
+            noise.vehicle_gyro_density_degps_sqrthz,
         )
 
     # --- the combined terms the planar / UKF models use ----------------------

@@ -17,10 +17,12 @@ sigma_p(t) = sqrt(sigma_p0^2 + (sigma_v0 t)^2 + (a t^2 / 2)^2).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from navd.estimation.base import (
+    FilterParams,
     FilterSetup,
     GnssMeasurement,
     ImuStep,
@@ -37,6 +39,11 @@ COURSE_MIN_SPEED_MPS = 1.0  # below this, keep the last heading (course over gro
 DIFF_MAX_GAP_S = 2.5  # difference consecutive fixes for velocity only if closer than this
 
 
+@dataclass(frozen=True)
+class BaselineParams(FilterParams):
+    """The baseline has no configurable parameters (its constants above are the model)."""
+
+
 class BaselineFilter(NavFilter):
     """GNSS-only constant-velocity extrapolation (see the module docstring)."""
 
@@ -44,6 +51,7 @@ class BaselineFilter(NavFilter):
 
     def __init__(self, setup: FilterSetup) -> None:
         super().__init__(setup)
+        setup.params_as(BaselineParams)
         self._t = 0.0
         self._t_fix = 0.0
         self._pos = np.zeros(3)
@@ -128,4 +136,4 @@ class BaselineFilter(NavFilter):
         )
 
 
-register_filter("baseline", BaselineFilter)
+register_filter("baseline", BaselineFilter, BaselineParams)

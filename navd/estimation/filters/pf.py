@@ -13,11 +13,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
-from navd.estimation.base import FilterSetup, NavFilter, UpdateResult, gate_test, register_filter
-from navd.estimation.filters.planar_ukf import PSI, UkfFilter
+from navd.estimation.base import (
+    FilterParams,
+    FilterSetup,
+    NavFilter,
+    UpdateResult,
+    gate_test,
+    register_filter,
+)
+from navd.estimation.filters.planar_ukf import PSI, UkfFilter, UkfParams
 from navd.estimation.geo import wrap_pi
 
 
@@ -145,16 +153,23 @@ class ParticleCore:
                 self.X[:, i] = (self.X[:, i] + math.pi) % (2.0 * math.pi) - math.pi
 
 
+@dataclass(frozen=True)
+class PfParams(FilterParams):
+    """Parameters of the particle filter: ``[pf]`` of the config and the UKF model it runs."""
+
+    particles: int  # number of particles
+    ess_threshold: float  # resample when ESS < this x particles
+    roughening: float  # jitter after resampling, x the optimal kernel bandwidth (0 = none)
+    model: UkfParams  # the 9-state model (the UKF's parameters)
+
+
 class PfFilter(UkfFilter):
     name = "pf"
 
     def __init__(self, setup: FilterSetup) -> None:
-        super().__init__(setup)
-        p = setup.config.pf if setup.config is not None else None
-        self.core = ParticleCore(
-            9, p.particles if p else 1000, setup.seed, p.ess_threshold if p else 0.5, p.roughening if p else 1.0,
-            angles=(PSI,),
-        )
+        p = setup.params_as(PfParams)
+        super().__init__(setup, p.model)
+        self.core = ParticleCore(9, p.particles, setup.seed, p.ess_threshold, p.roughening, angles=(PSI,))
         self.core.on_reset = lambda d: self._event("filter.reset", "pf: " + d)
 
     def solution(self):  # type: ignore[no-untyped-def]
@@ -168,4 +183,4 @@ def _factory(setup: FilterSetup) -> NavFilter:
     return PfFilter(setup)
 
 
-register_filter("pf", _factory)
+register_filter("pf", _factory, PfParams)

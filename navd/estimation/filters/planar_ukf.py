@@ -29,11 +29,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from navd.estimation.base import (
+    FilterParams,
     FilterSetup,
     GnssMeasurement,
     ImuStep,
@@ -45,7 +47,7 @@ from navd.estimation.base import (
     gate_test,
     register_filter,
 )
-from navd.estimation.filters.planar import PositionShell
+from navd.estimation.filters.planar_shells import PositionShell
 from navd.estimation.geo import wrap_pi
 
 
@@ -177,28 +179,40 @@ class UnscentedCore:
 BAX, BAY, AX, AY, VX, VY, BG, WZ, PSI = range(9)
 
 
+@dataclass(frozen=True)
+class UkfParams(FilterParams):
+    """Parameters of the 9-state UKF (``[ukf]`` of the config and ``[fusion] gravity_compensation``)."""
+
+    beta_accel_x: float  # damping factor of the forward accel bias per step
+    beta_accel_y: float  # ... of the lateral accel bias
+    beta_gyro: float  # ... of the gyro bias
+    alpha: float  # sigma-point spread (Merwe)
+    beta: float  # sigma-point beta (2 = Gaussian)
+    kappa: float  # sigma-point kappa
+    measurement_model: str  # "thesis" or "rotation" (see the module docstring)
+    rotating_frame: bool  # add the w x v term of the rotating vehicle frame
+    lateral_velocity_std_mps: float  # non-holonomic v_y = 0 pseudo-measurement std (0 = off), m/s
+    gravity_compensation: bool  # remove gravity from f_x, f_y with the attitude KF's roll/pitch
+
+
 class UkfFilter(NavFilter):
+    """The thesis' 9-state UKF with the shared position shell.
+
+    ``model`` are the UKF's parameters (the particle filter passes the ones inside its own)."""
+
     core: Any
-
-    """The thesis' 9-state UKF with the shared position shell."""
-
     name = "ukf"
 
-    def __init__(self, setup: FilterSetup) -> None:
+    def __init__(self, setup: FilterSetup, model: UkfParams) -> None:
         super().__init__(setup)
-        p = setup.config.ukf if setup.config is not None else None
-        self.beta = np.array([
-            p.beta_accel_x if p else 0.9999, p.beta_accel_y if p else 0.9999, p.beta_gyro if p else 0.9999
-        ])
-        self.model = p.measurement_model if p else "rotation"
-        self.rotating = p.rotating_frame if p else True
-        self.nhc_std = p.lateral_velocity_std_mps if p else 0.3
-        self.core = UnscentedCore(9, p.alpha if p else 0.5, p.beta if p else 2.0, p.kappa if p else 0.0,
-                                  angles=(PSI,))
+        p = model
+        self.beta = np.array([p.beta_accel_x, p.beta_accel_y, p.beta_gyro])
+        self.model = p.measurement_model
+        self.rotating = p.rotating_frame
+        self.nhc_std = p.lateral_velocity_std_mps
+        self.core = UnscentedCore(9, p.alpha, p.beta, p.kappa, angles=(PSI,))
         self.core.on_reset = lambda d: self._event("filter.reset", "ukf: " + d)
         self.pos = PositionShell()
-        cfg = setup.config
-        self.align = cfg.alignment if cfg is not None else None
         self.t = 0.0
         self.roll = 0.0
         self.pitch = 0.0
@@ -208,7 +222,7 @@ class UkfFilter(NavFilter):
         self.dt = 1.0 / setup.rate_hz
         self.static_f = np.zeros(3)
         self.gyro_bias_xy = np.zeros(2)
-        self.gravity_comp = bool(cfg.fusion.gravity_compensation) if cfg is not None else False
+        self.gravity_comp = p.gravity_compensation
         self._lin_cache: dict[tuple[float, bool], np.ndarray] = {}
         self._q_cache: dict[tuple[float, bool], np.ndarray] = {}
 
@@ -420,9 +434,9 @@ class UkfFilter(NavFilter):
 
 
 def _factory(setup: FilterSetup) -> NavFilter:
-    return UkfFilter(setup)
+    return UkfFilter(setup, setup.params_as(UkfParams))
 
 
-register_filter("ukf", _factory)
+register_filter("ukf", _factory, UkfParams)
 
-__all__ = ["UkfFilter", "UnscentedCore"]
+__all__ = ["UkfFilter", "UkfParams", "UnscentedCore"]

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 from navd.estimation.base import FilterSetup, NavFilter, register_filter
 from navd.estimation.filters.ins.filter import InsFilter
-from navd.estimation.filters.ins.params import InsParams, params_from_config
+from navd.estimation.filters.ins.params import InsParams
 from navd.estimation.filters.ins.ukf import InsUkfFilter
 
-__all__ = ["InsFilter", "InsParams", "InsUkfFilter", "params_from_config"]
+__all__ = ["InsFilter", "InsParams", "InsUkfFilter"]
 
 
 def _make_ins(setup: FilterSetup) -> NavFilter:
@@ -22,5 +22,5 @@ def _make_ins_ukf(setup: FilterSetup) -> NavFilter:
     return InsUkfFilter(setup)
 
 
-register_filter("ins", _make_ins)
-register_filter("ins-ukf", _make_ins_ukf)
+register_filter("ins", _make_ins, InsParams)
+register_filter("ins-ukf", _make_ins_ukf, InsParams)

@@ -11,7 +11,6 @@ the odometer.
 from __future__ import annotations
 
 import math
-from collections import deque
 from typing import Any
 
 import numpy as np
@@ -29,7 +28,7 @@ from navd.estimation.base import (
 from navd.estimation.filters.ins import aiding
 from navd.estimation.filters.ins.ekf import IA, IBA, IBG, ID, IM, IP, ISO, IV, NX, InsEkf
 from navd.estimation.filters.ins.mechanization import Nominal
-from navd.estimation.filters.ins.params import DEG_TO_RAD, InsParams, params_from_config
+from navd.estimation.filters.ins.params import DEG_TO_RAD, InsParams
 from navd.estimation.filters.ins.rotations import (
     dcm_to_euler,
     euler_to_quat,
@@ -37,37 +36,13 @@ from navd.estimation.filters.ins.rotations import (
     qnormalize,
     rotvec_to_quat,
 )
+from navd.estimation.filters.ins.vel_history import VelocityHistory
 from navd.estimation.geo import wrap_pi
 
 HEADING_UNKNOWN_RAD = 30.0 * DEG_TO_RAD  # above this heading std the filter aligns itself from GNSS course
-VEL_HISTORY_N = 130  # INS velocity samples kept (>= 10 ms apart): the lag is looked up in the last 1.3 s
 PULL_ACCEL_MPS2 = 0.35  # 0.2 s mean horizontal acceleration that releases the standstill holds
 PULL_YAW_RATE_RADPS = 1.0 * DEG_TO_RAD  # ... or 0.2 s mean yaw rate
 MOUNT_GNSS_LOST_S = 1.5  # no accepted GNSS position for this long: GNSS counts as lost (coarse mounting)
-
-
-def params_from_setup(setup: FilterSetup) -> InsParams:
-    """INS parameters from the setup: the config's [noise]/[ins], else the setup's SI noise."""
-    cfg = setup.config
-    if cfg is not None and hasattr(cfg, "noise") and hasattr(cfg, "gnss"):
-        p = params_from_config(cfg)
-    else:
-        n = setup.noise
-        p = InsParams(
-            accel_vrw_mps_sqrts=n.accel_density,
-            gyro_arw_rad_sqrts=n.gyro_density,
-            accel_bias_sigma_mps2=n.accel_bias_std,
-            gyro_bias_sigma_radps=n.gyro_bias_std,
-            accel_bias_tau_s=n.accel_bias_tau_s,
-            gyro_bias_tau_s=n.gyro_bias_tau_s,
-        )
-    la = np.asarray(setup.lever_arm_m, dtype=float).reshape(3)
-    lever = (float(la[0]), float(la[1]), float(la[2]))
-    if any(lever):
-        from dataclasses import replace
-
-        p = replace(p, antenna_lever_arm_m=lever)
-    return p
 
 
 def _result(kind: str, accepted: bool, ratio: float, y: np.ndarray | None = None, nis: float = 0.0) -> UpdateResult:
@@ -82,8 +57,9 @@ class InsFilter(NavFilter):
     core_cls: type[InsEkf] = InsEkf
 
     def __init__(self, setup: FilterSetup, params: InsParams | None = None) -> None:
+        """``params``: explicit parameters (the simulation's); else ``setup.params``, which must be InsParams."""
         super().__init__(setup)
-        self.p = params if params is not None else params_from_setup(setup)
+        self.p = params if params is not None else setup.params_as(InsParams)
         self.kf = self.core_cls(self.p)
         self.t = 0.0
         self.initialized = False
@@ -108,7 +84,7 @@ class InsFilter(NavFilter):
         self._mount_acc = [0.0, 0.0, 0.0]
         # INS velocity history (t, vn, ve, vd every >= 10 ms, ~1.3 s): the GNSS velocity is compared
         # with the INS velocity at the fix's epoch minus the lag (state ID)
-        self._vhist: deque[tuple[float, float, float, float]] = deque(maxlen=VEL_HISTORY_N)
+        self._vhist = VelocityHistory()
 
     # ------------------------------------------------------------ life cycle
     def initialize(self, init: InitialState) -> None:
@@ -155,9 +131,7 @@ class InsFilter(NavFilter):
         self.kf.predict((float(dth[0]), float(dth[1]), float(dth[2])), (float(dv[0]), float(dv[1]), float(dv[2])), dt)
         self.t = float(step.t)
         x = self.kf.x
-        vh = self._vhist
-        if not vh or self.t - vh[-1][0] >= 0.01 - 1e-9:
-            vh.append((self.t, x.v[0], x.v[1], x.v[2]))
+        self._vhist.add(self.t, x.v)
         if self.stationary and self._zupt_n >= 5:
             self._check_pull_away(dt)
         if self.stationary:
@@ -238,14 +212,14 @@ class InsFilter(NavFilter):
             if d > 0.0 or self.p.estimate_gnss_vel_delay:
                 # the receiver velocity is older than its position: compare like with like,
                 # v_gnss(t) = v(t - d), so add the INS velocity change over the lag
-                v_ned = v_ned + self._velocity_change(d)
+                v_ned = v_ned + self._vhist.change(self.t, d, self.kf.x.v)
             if math.isfinite(v_ned[2]):
                 y, H, R = aiding.gnss_velocity(self.kf, v_ned, s, 1.5 * s)
             else:
                 y, H, R = aiding.gnss_velocity(self.kf, v_ned, s, None)
             if self.p.estimate_gnss_vel_delay:
                 # lag state: y = dv + a(t - d) (d_true - d), a from the velocity history
-                a = self._accel_at(self.t - d)
+                a = self._vhist.accel_at(self.t - d, self.kf.x.v)
                 H[:, ID] = a[:H.shape[0]]
             ok, ratio = self.kf.update(y, H, R, gate)
             self._count("gnss.vel", ok, ratio)
@@ -262,39 +236,6 @@ class InsFilter(NavFilter):
         self.reset_to_gnss(meas)
         self._event("ins.aligned", f"heading from GNSS course {math.degrees(course) % 360:.1f} deg at {speed:.1f} m/s")
         return True
-
-    def _vel_at(self, t: float) -> tuple[float, float, float]:
-        """INS velocity (NED) at time t from the history (linear interpolation, clamped)."""
-        vh = self._vhist
-        if not vh:
-            v = self.kf.x.v
-            return v[0], v[1], v[2]
-        if t >= vh[-1][0]:
-            return vh[-1][1], vh[-1][2], vh[-1][3]
-        prev = nxt = vh[0]
-        if t <= prev[0]:
-            return prev[1], prev[2], prev[3]
-        for cur in reversed(vh):  # the lag is short: search from the newest
-            if cur[0] <= t:
-                prev = cur
-                break
-            nxt = cur
-        r = (t - prev[0]) / max(nxt[0] - prev[0], 1e-9)
-        return (prev[1] + r * (nxt[1] - prev[1]), prev[2] + r * (nxt[2] - prev[2]), prev[3] + r * (nxt[3] - prev[3]))
-
-    def _velocity_change(self, delay_s: float) -> np.ndarray:
-        """INS velocity change v(t) - v(t - delay) over the last ``delay_s`` (NED, m/s)."""
-        a = self._vel_at(self.t)
-        b = self._vel_at(self.t - delay_s)
-        return np.array((a[0] - b[0], a[1] - b[1], a[2] - b[2]))
-
-    def _accel_at(self, t: float) -> np.ndarray:
-        """INS acceleration (NED, m/s^2) at t: central difference over 0.2 s of the velocity history."""
-        v1 = self._vel_at(t + 0.1)
-        v0 = self._vel_at(t - 0.1)
-        if not self._vhist or self._vhist[0][0] > t - 0.1:
-            return np.zeros(3)  # not enough history yet: no information on the lag
-        return np.array(((v1[0] - v0[0]) / 0.2, (v1[1] - v0[1]) / 0.2, (v1[2] - v0[2]) / 0.2))
 
     def _mount_usable(self) -> bool:
         """NHC and odometer may run: the coarse mounting is done, or GNSS is lost before it could be

@@ -1,16 +1,20 @@
-"""Parameters of the INS filter (SI units), built from navd's configuration."""
+"""Parameters of the INS filters ``ins`` and ``ins-ukf`` (SI units).
+
+The config layer builds them (``navd.config.filter_params``); the defaults here are the model's
+for what the configuration does not set (and for the simulation).
+"""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from navd.estimation.base import FilterParams
 from navd.model.constants import DEG_TO_RAD
 
 
 @dataclass(frozen=True)
-class InsParams:
+class InsParams(FilterParams):
     # --- IMU noise (continuous-time densities, SI)
     accel_vrw_mps_sqrts: float = 0.03  # velocity random walk (sensor + vibration), m/s/sqrt(s)
     gyro_arw_rad_sqrts: float = 0.03 * DEG_TO_RAD  # angle random walk (sensor + vibration), rad/sqrt(s)
@@ -86,71 +90,3 @@ class InsParams:
     adaptive_vibration: bool = True  # process noise from the measured step-to-step IMU changes (per axis)
     vibration_tau_s: float = 1.0  # multiplies the IMU white-noise densities (vibration)
     extra: dict[str, Any] = field(default_factory=dict)
-
-
-def params_from_config(cfg: Any) -> InsParams:
-    """Map a navd Config ([noise], [gnss], [ins], [zvu], [fusion]) to InsParams (SI).
-
-    White noise: the sensor's Allan terms from [noise] plus the [ins] vibration
-    densities, in quadrature.  Bias Gauss-Markov stds: [noise] instabilities with
-    the [ins] floors.  Correlation times from [noise].
-    """
-    n = cfg.noise
-    gnss = cfg.gnss
-    ins = getattr(cfg, "ins", None)
-    vib_a = ins.vibration_accel_mps2_sqrthz if ins is not None else 0.0
-    vib_g = ins.vibration_gyro_degps_sqrthz * DEG_TO_RAD if ins is not None else 0.0
-    kw: dict[str, Any] = dict(
-        accel_vrw_mps_sqrts=math.hypot(n.accel_vrw_mps_sqrth / 60.0, vib_a),
-        gyro_arw_rad_sqrts=math.hypot(n.gyro_arw_deg_sqrth * DEG_TO_RAD / 60.0, vib_g),
-        accel_bias_sigma_mps2=max(n.accel_bias_instability_mps2, ins.accel_bias_std_min_mps2 if ins is not None else 0.0),
-        gyro_bias_sigma_radps=max(n.gyro_bias_instability_degph, ins.gyro_bias_std_min_degph if ins is not None else 0.0)
-        * DEG_TO_RAD / 3600.0,
-        accel_bias_tau_s=n.accel_bias_tau_s,
-        gyro_bias_tau_s=n.gyro_bias_tau_s,
-        antenna_lever_arm_m=tuple(float(v) for v in gnss.antenna_lever_arm_m),
-    )
-    if ins is not None:
-        kw.update(
-            accel_scale_sigma=ins.accel_scale_ppm * 1e-6,
-            gyro_scale_sigma=ins.gyro_scale_ppm * 1e-6,
-            accel_scale_tau_s=ins.scale_tau_s,
-            gyro_scale_tau_s=ins.scale_tau_s,
-            accel_bias_init_sigma_mps2=ins.accel_bias_init_mps2,
-            gyro_bias_init_sigma_radps=ins.gyro_bias_init_degph * DEG_TO_RAD / 3600.0,
-            gyro_bias_limit_radps=ins.gyro_bias_limit_degps * DEG_TO_RAD,
-            accel_bias_limit_mps2=ins.accel_bias_limit_mps2,
-            nhc_sigma_mps=ins.nhc_sigma_mps,
-            nhc_sigma_vert_mps=ins.nhc_vertical_sigma_mps,
-            nhc_rate_hz=ins.nhc_rate_hz,
-            nhc_min_speed_mps=ins.nhc_min_speed_mps,
-            nhc_max_yaw_rate_radps=ins.nhc_max_yaw_rate_degps * DEG_TO_RAD,
-            pseudo_gate_sd=ins.pseudo_gate_sigma,
-            odo_scale_sigma=ins.odo_scale_std,
-            odo_lever_arm_m=tuple(float(v) for v in ins.odo_lever_arm_m),
-            gnss_vel_delay_s=ins.gnss_vel_delay_s,
-            estimate_gnss_vel_delay=ins.estimate_gnss_vel_delay,
-            gnss_vel_delay_std_s=ins.gnss_vel_delay_std_s,
-            use_gnss_velocity=ins.use_gnss_velocity,
-            estimate_mounting=ins.estimate_mounting,
-            mount_sigma_rad=ins.mounting_std_deg * DEG_TO_RAD,
-            mount_coarse_s=ins.mounting_coarse_s,
-            align_speed_mps=ins.align_speed_mps,
-            use_magnetometer=ins.magnetometer_std_deg > 0.0,
-            mag_sigma_rad=max(ins.magnetometer_std_deg, 1e-3) * DEG_TO_RAD,
-            mag_rate_hz=ins.magnetometer_rate_hz,
-            cov_interval_s=ins.cov_interval_s,
-        )
-    al = getattr(cfg, "alignment", None)
-    if al is not None:
-        kw["mag_declination_rad"] = al.mag_declination_deg * DEG_TO_RAD
-    fu = getattr(cfg, "fusion", None)
-    if fu is not None:
-        kw.update(gnss_pos_sigma_floor_m=fu.pos_std_floor_m, gnss_vel_sigma_floor_mps=fu.vel_std_floor_mps,
-                  gate_sd=fu.gnss_gate_sigma, admission_s=fu.gnss_admit_s, glitch_reset_s=fu.reset_after_rejected_s,
-                  odo_sigma_mps=fu.wheel_std_mps)
-    zc = getattr(cfg, "zvu", None)
-    if zc is not None:
-        kw.update(zupt_sigma_mps=zc.velocity_std_mps, zupt_rate_hz=1.0 / zc.update_period_s,
-                  zaru_sigma_radps=zc.rate_std_degps * DEG_TO_RAD)
-    return InsParams(**kw)
