@@ -1,4 +1,6 @@
-"""Regenerate the configuration reference in README.md from navd/config.py.
+"""Regenerate the configuration reference in README.md from the navd.config sections.
+
+The `[engine] filter` choices come from the filter registry (navd/estimation/filters/registry.py).
 
 Run: python tools/update_readme_config.py   (tests/test_readme.py checks it is current)
 """
