@@ -11,7 +11,6 @@ import pytest
 
 from navd import config as cfg
 from navd.cli import main
-from navd.estimation.engine.loader import DeadReckoningPlaceholder
 from navd.estimation.geo import LocalFrame
 from navd.model.samples import GnssFix, ImuSample, ReferencePose, t_to_ns
 from navd.recording.writer import McapRecorder
@@ -90,8 +89,10 @@ def circle(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return write_circle_drive(tmp_path_factory.mktemp("evaluate") / "circle.mcap")
 
 
-def _placeholder(config: cfg.Config, name: str) -> DeadReckoningPlaceholder:
-    return DeadReckoningPlaceholder(config)
+def _real_engine(config: cfg.Config, name: str) -> object:
+    from navd.estimation.engine.engine import Engine
+
+    return Engine(config, name)
 
 
 def test_load_inputs_reads_the_recording(circle: Path) -> None:
@@ -122,7 +123,7 @@ def test_plan_on_the_circle(circle: Path) -> None:
 def test_study_with_an_engine_scores_outage_and_gnss_windows(circle: Path) -> None:
     inp = evaluate.load_inputs(circle)
     windows = [Outage(T0 + 60.0, T0 + 80.0, "custom"), Outage(T0 + 100.0, T0 + 110.0, "custom")]
-    study = evaluate.run_study(inp, ["baseline"], windows, [20.0, 10.0], engine_factory=_placeholder)
+    study = evaluate.run_study(inp, ["baseline"], windows, [20.0, 10.0], engine_factory=_real_engine)
     r = study.results["baseline"]
     assert r.error is None and len(r.cases) == 2
     c20 = next(c for c in r.cases if c.outage.length_s == 20.0)
@@ -144,25 +145,18 @@ def test_study_with_an_engine_scores_outage_and_gnss_windows(circle: Path) -> No
     assert case["outage_start_rel_s"] == 60.0
 
 
-def _real_engine(config: cfg.Config, name: str) -> object:
-    from navd.estimation.engine.engine import Engine
-
-    return Engine(config, name)
-
-
-@pytest.mark.parametrize("factory", [_placeholder, _real_engine], ids=["placeholder", "engine-ekf"])
-def test_forked_outage_equals_a_fresh_run_with_only_that_outage(circle: Path, factory: evaluate.EngineFactory) -> None:
-    if factory is _real_engine:
-        pytest.importorskip("navd.estimation.engine.engine")
+@pytest.mark.parametrize("name", ["baseline", "ekf"])
+def test_forked_outage_equals_a_fresh_run_with_only_that_outage(circle: Path, name: str) -> None:
+    factory = _real_engine
     inp = evaluate.load_inputs(circle)
     o = Outage(T0 + 60.0, T0 + 75.0, "custom")
-    forked = evaluate.run_filter("ekf", inp, [o, Outage(T0 + 100.0, T0 + 105.0, "custom")], engine_factory=factory)
+    forked = evaluate.run_filter(name, inp, [o, Outage(T0 + 100.0, T0 + 105.0, "custom")], engine_factory=factory)
     # the fresh run: every fix inside the outage removed from the input, one plain run
     fresh_inp = evaluate.Inputs(**{**inp.__dict__})
     keep = [i for i, s in enumerate(inp.samples) if not (inp.is_gnss[i] and o.contains(s.t))]
     fresh_inp.samples = [inp.samples[i] for i in keep]
     fresh_inp.times, fresh_inp.is_gnss = inp.times[keep], inp.is_gnss[keep]
-    fresh = evaluate.run_filter("ekf", fresh_inp, [], engine_factory=factory)
+    fresh = evaluate.run_filter(name, fresh_inp, [], engine_factory=factory)
     a = forked.cases[0].track
     assert fresh.main is not None
     b = fresh.main.window(o.start_s, o.end_s)
@@ -172,7 +166,6 @@ def test_forked_outage_equals_a_fresh_run_with_only_that_outage(circle: Path, fa
 
 
 def test_results_do_not_depend_on_the_number_of_processes(circle: Path) -> None:
-    pytest.importorskip("navd.estimation.engine.engine")
     inp = evaluate.load_inputs(circle)
     windows = [Outage(T0 + 60.0, T0 + 75.0, "custom"), Outage(T0 + 100.0, T0 + 115.0, "custom")]
     one = evaluate.to_json(evaluate.run_study(inp, ["baseline", "ekf"], windows, [15.0], jobs=1))
@@ -189,7 +182,6 @@ def test_results_do_not_depend_on_the_number_of_processes(circle: Path) -> None:
 
 
 def test_cli_evaluate_json_and_report(circle: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    pytest.importorskip("navd.estimation.engine.engine")
     rc = main(["evaluate", str(circle), "--filters", "baseline", "--outage-length", "15",
                "--outage-starts", "60,100", "--json", "--report", str(tmp_path / "rep"), "--jobs", "1"])
     out = capsys.readouterr().out
@@ -214,7 +206,6 @@ def test_cli_dry_run_prints_the_plan(circle: Path, capsys: pytest.CaptureFixture
 
 
 def test_cli_config_overrides_the_stored_one(circle: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    pytest.importorskip("navd.estimation.engine.engine")
     toml = tmp_path / "navd.toml"
     toml.write_text("[engine]\nrate_hz = 25.0\nseed = 9\n")
     args = ["evaluate", str(circle), "--filters", "baseline", "--outage-length", "10", "--outage-starts", "60", "--json"]
@@ -263,7 +254,6 @@ THRESHOLDS = {  # vel_rmse_kmh, pos_max_m_rms
 
 @pytest.mark.slow
 def test_regression_bundled_drive_filters_beat_the_baseline(capsys: pytest.CaptureFixture[str]) -> None:
-    pytest.importorskip("navd.estimation.engine.engine")
     from navd.data import bundled_drive_path
 
     rc = main(["evaluate", str(bundled_drive_path()), "--filters", "baseline,ukf,aekf", "--outage-length", "10", "30",

@@ -1,0 +1,327 @@
+"""The supervisor: starts, feeds and resets the navigation filter, and decides the mode.
+
+It owns the one GNSS policy of navd (live daemon, replay, ``navd evaluate``,
+the benchmarks and the tests all run it):
+
+* quality checks and admission (good fixes spanning ``[fusion] gnss_admit_s``);
+* the filter starts at an admitted fix once warmed up, levelled and with a heading;
+* at standstill a fix only refreshes GNSS freshness (ZVU holds the state);
+* gating is the filter's; a velocity rejected at ``reset_after_rejected_fixes``
+  consecutive fixes, a position rejected for ``reset_after_rejected_s`` or a
+  jump beyond ``glitch_radius_m`` confirmed by two fixes resets the filter to GNSS;
+* ``gnss.lost`` after ``gnss_timeout_s`` without an accepted fix, ``gnss.regained``;
+* wheel speed at ``wheel_period_s`` while moving; ZVU/ZIHR updates at standstill.
+
+The mode follows :mod:`navd.estimation.engine.modes`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from navd.config import filter_params
+from navd.estimation.base import (
+    FilterSetup,
+    GnssMeasurement,
+    ImuStep,
+    InitialState,
+    NavFilter,
+    NavSolution,
+    SpeedMeasurement,
+    UpdateResult,
+    create_filter,
+)
+from navd.estimation.engine.aligner import Aligner
+from navd.estimation.engine.modes import Mode, ModeInputs, next_mode
+from navd.estimation.engine.outbox import Outbox
+from navd.estimation.geo import LocalFrame
+from navd.estimation.measurements import GnssAdmission, check_fix, to_measurement
+from navd.estimation.noise import ImuNoise
+from navd.estimation.zvu import StandstillDetector
+from navd.model.constants import RAD_TO_DEG
+from navd.model.samples import GnssFix, WheelSpeed
+
+REJECT_EVENT_PERIOD_S = 5.0  # at most one measurement.rejected event per kind in this time
+
+
+class Supervisor:
+    def __init__(self, config: Any, filter_name: str, rate_hz: float, noise: ImuNoise, lever: np.ndarray,
+                 aligner: Aligner, outbox: Outbox, counters: dict[str, int]) -> None:
+        self.cfg = config
+        self.filter_name = filter_name
+        self.rate_hz = rate_hz
+        self.noise = noise
+        self.lever = lever
+        self.fu, self.zc = config.fusion, config.zvu
+        self.aligner = aligner
+        self.out = outbox
+        self.counters = counters
+        zc = self.zc
+        self.zvu = StandstillDetector(rate_hz, zc.window_s, zc.accel_std_max_mps2,
+                                      math.radians(zc.gyro_std_max_degps), zc.gnss_speed_max_mps,
+                                      zc.wheel_speed_max_mps)
+        self.stationary = False
+        self.t_last_zvu = -math.inf
+        self.admission = GnssAdmission(self.fu.gnss_admit_s)
+        self.origin: LocalFrame | None = None
+        self.last_meas: GnssMeasurement | None = None
+        self.filter: NavFilter | None = None
+        self._set_att: Any = None
+        self.last_sol: NavSolution | None = None
+        self.mode = Mode.WARMING
+        self.t_last_gnss_ok = -math.inf
+        self.t_reject_start: float | None = None
+        self.glitch_prev: GnssMeasurement | None = None
+        self.gnss_lost = False
+        self.n_vel_rejected = 0
+        self.t_last_wheel = -math.inf
+        self.bad_reasons: dict[str, int] = {}
+        self.ratios: dict[str, float] = {}
+        self.nis: dict[str, float] = {}
+        self._reject_event_t: dict[str, float] = {}
+        # set to a list to record every (t, UpdateResult) (tests, consistency studies)
+        self.update_log: list[tuple[float, UpdateResult]] | None = None
+
+    def make_filter(self, origin: LocalFrame) -> NavFilter:
+        setup = FilterSetup(self.rate_hz, int(self.cfg.engine.seed), self.noise, origin,
+                            filter_params(self.cfg, self.filter_name), self.lever)
+        return create_filter(self.filter_name, setup)
+
+    # ------------------------------------------------------------------ per step
+    def set_standstill(self, t: float, stat: bool) -> None:
+        if stat != self.stationary and self.filter is not None:
+            self.out.event(t, "zvu.start" if stat else "zvu.end", "standstill detected" if stat else "moving")
+        self.stationary = stat
+
+    def filter_step(self, step: ImuStep) -> None:
+        """Predict, ZVU/ZIHR at standstill, check the solution, update the mode."""
+        flt = self.filter
+        if flt is None:
+            return
+        stat = self.stationary
+        al = self.aligner
+        flt.set_stationary(step.t, stat)
+        flt.predict(step)
+        if self._set_att is not None:
+            self._set_att(al.roll, al.pitch)
+        if stat and step.t - self.t_last_zvu >= self.zc.update_period_s:
+            self.t_last_zvu = step.t
+            self.counters["zvu_updates"] += 1
+            self._note(flt.update_zero_velocity(step.t, self.zc.velocity_std_mps), step.t)
+            self._note(flt.update_zero_rate(step.t, math.radians(self.zc.rate_std_degps)), step.t)
+        self._filter_events(step.t)
+        sol = flt.solution()
+        pe, ve = sol.pos_enu_m.tolist(), sol.vel_enu_mps.tolist()
+        if not math.isfinite(pe[0] + pe[1] + ve[0] + ve[1] + sol.heading_rad):
+            self._hard_reset(step.t, "non-finite solution")
+            return
+        self.last_sol = sol
+        al.observe_speed(step.t, math.hypot(ve[0], ve[1]))
+        self._update_mode(step.t)
+
+    # ------------------------------------------------------------------ GNSS policy
+    def _bad(self, reason: str) -> None:
+        self.counters["gnss_bad"] += 1
+        self.bad_reasons[reason] = self.bad_reasons.get(reason, 0) + 1
+
+    def gnss(self, fix: GnssFix, last_step: ImuStep | None) -> None:
+        chk = check_fix(fix, self.fu.gnss_min_sats, self.fu.gnss_max_hdop)
+        admitted = self.admission.push(float(fix.t), chk.ok)
+        if not chk.ok:
+            self._bad(chk.reason)
+            return
+        if self.origin is None:
+            alt = fix.alt_m if fix.alt_m is not None and math.isfinite(fix.alt_m) else 0.0
+            self.origin = LocalFrame(float(fix.lat_deg), float(fix.lon_deg), float(alt))  # type: ignore[arg-type]
+        meas = to_measurement(fix, self.origin, self.fu, self.fu.gnss_gate_sigma)
+        if meas.speed_mps is not None:
+            self.zvu.push_gnss_speed(meas.t, meas.speed_mps)
+        al = self.aligner
+        al.gnss_attitude(meas, self.stationary)
+        if self.filter is None:
+            self.last_meas = meas
+            if meas.speed_mps is not None:
+                al.observe_speed(meas.t, meas.speed_mps)
+            if admitted:
+                self._try_start(meas, last_step)
+            return
+        if self.stationary:
+            # at standstill ZVU holds the state: position drift stays 0 (fix used only as freshness)
+            self.counters["gnss_skipped_zvu"] += 1
+            self._accepted_at(meas.t)
+            return
+        results = self.filter.update_gnss(meas)
+        rejected = False
+        pos_rejected = False
+        for r in results:
+            self._note(r, meas.t)
+            if not r.accepted and r.kind.startswith("gnss.") and r.kind != "gnss.distance":
+                rejected = True
+                if r.kind == "gnss.pos":
+                    pos_rejected = True
+        self._filter_events(meas.t)
+        vel_rej = any((not r.accepted) and r.kind in ("gnss.vel", "gnss.speed") for r in results)
+        self.n_vel_rejected = self.n_vel_rejected + 1 if vel_rej else 0
+        if self.n_vel_rejected >= self.fu.reset_after_rejected_fixes:
+            n = self.n_vel_rejected
+            self._reset_to_gnss(meas, f"velocity rejected at {n} consecutive fixes", None)
+            self.n_vel_rejected = 0
+            return
+        if not rejected:
+            self.counters["gnss_accepted"] += 1
+            self.t_reject_start = None
+            self.glitch_prev = None
+            self._accepted_at(meas.t)
+            return
+        self.counters["gnss_rejected"] += 1
+        if not pos_rejected:
+            self._accepted_at(meas.t)  # position agreed; only a velocity/course part was rejected
+            return
+        self._position_rejected(meas)
+
+    def _position_rejected(self, meas: GnssMeasurement) -> None:
+        """Reset after a long rejection or a confirmed jump (two fixes that agree with each other)."""
+        assert self.filter is not None
+        if self.t_reject_start is None:
+            self.t_reject_start = meas.t
+        sol = self.filter.solution()
+        dist = float(np.hypot(*(meas.pos_enu_m[:2] - sol.pos_enu_m[:2])))
+        fu = self.fu
+        glitch = fu.glitch_radius_m > 0 and dist > fu.glitch_radius_m
+        reason = ""
+        if meas.t - self.t_reject_start >= fu.reset_after_rejected_s:
+            reason = f"GNSS rejected for {meas.t - self.t_reject_start:.1f} s"
+        elif glitch and self.glitch_prev is not None and float(
+                np.hypot(*(meas.pos_enu_m[:2] - self.glitch_prev.pos_enu_m[:2]))) < max(
+                fu.glitch_radius_m, 3.0 * (meas.t - self.glitch_prev.t) * (self.aligner.speed + 5.0)):
+            reason = f"jump of {dist:.1f} m beyond the glitch radius, confirmed by two fixes"
+        self.glitch_prev = meas if glitch else None
+        if reason:
+            self._reset_to_gnss(meas, reason, {"distance_m": dist})
+            self.glitch_prev = None
+
+    def _reset_to_gnss(self, meas: GnssMeasurement, reason: str, data: dict[str, Any] | None) -> None:
+        assert self.filter is not None
+        self.filter.reset_to_gnss(meas)
+        self.counters["resets"] += 1
+        self._filter_events(meas.t)
+        self.out.event(meas.t, "filter.reset", "reset to GNSS: " + reason, data)
+        self.t_reject_start = None
+        self._accepted_at(meas.t)
+
+    def _accepted_at(self, t: float) -> None:
+        self.t_last_gnss_ok = t
+        if self.gnss_lost:
+            self.gnss_lost = False
+            self.out.event(t, "gnss.regained", "GNSS measurements accepted again")
+
+    def _try_start(self, meas: GnssMeasurement, last_step: ImuStep | None) -> None:
+        """Start the navigation filter once warmed up, levelled, GNSS admitted and heading known."""
+        al = self.aligner
+        if not al.leveled or not al.warm_done:
+            return
+        mag = last_step.mag_ut if last_step is not None else None
+        heading = al.initial_heading(meas, mag, self.stationary)
+        if heading is None:
+            return
+        assert self.origin is not None
+        flt = self.make_filter(self.origin)
+        psi, psi_std = heading
+        vel = meas.vel_enu_mps if meas.vel_enu_mps is not None else np.zeros(3)
+        vel = np.where(np.isfinite(vel), vel, 0.0)
+        s, c = math.sin(psi), math.cos(psi)
+        lv = self.lever
+        pos = meas.pos_enu_m - np.array([lv[0] * s + lv[1] * c, lv[0] * c - lv[1] * s, -lv[2]])
+        if not math.isfinite(pos[2]):
+            pos[2] = 0.0
+        init = InitialState(
+            t=meas.t, roll_rad=al.roll, pitch_rad=al.pitch, heading_rad=psi, heading_std_rad=psi_std,
+            pos_enu_m=pos, pos_std_m=float(meas.pos_std_enu_m[0]), vel_enu_mps=vel, vel_std_mps=meas.vel_std_mps,
+            gyro_bias_radps=np.array(al.gyro_bias, float), accel_bias_mps2=np.zeros(3),
+            static_f_mps2=np.array(al.static_f, float),
+        )
+        flt.initialize(init)
+        flt.set_stationary(meas.t, self.stationary)
+        self.filter = flt
+        self._set_att = getattr(flt, "set_attitude", None)
+        self.t_last_gnss_ok = meas.t
+        self.last_sol = flt.solution()
+        self.out.event(meas.t, "alignment.done",
+                       f"navigating with {self.filter_name}: heading {math.degrees(psi) % 360:.1f} deg "
+                       f"(+-{math.degrees(psi_std):.1f})",
+                       {"heading_deg": math.degrees(psi) % 360.0, "heading_std_deg": math.degrees(psi_std),
+                        "roll_deg": al.roll * RAD_TO_DEG, "pitch_deg": al.pitch * RAD_TO_DEG})
+
+    # ------------------------------------------------------------------ wheel speed
+    def wheel(self, ws: WheelSpeed) -> None:
+        spd = ws.speed_mps
+        if spd is None:
+            vals = [v for v in ws.wheel_mps if math.isfinite(v)]
+            spd = sum(vals) / len(vals) if vals else None
+        if spd is None or not math.isfinite(spd):
+            self.counters["bad_sample"] += 1
+            return
+        self.zvu.push_wheel_speed(float(ws.t), float(spd))
+        if self.filter is None or not self.fu.use_wheel_speed or self.stationary:
+            return
+        if ws.t - self.t_last_wheel < self.fu.wheel_period_s:
+            return
+        self.t_last_wheel = float(ws.t)
+        r = self.filter.update_speed(SpeedMeasurement(float(ws.t), float(spd), self.fu.wheel_std_mps,
+                                                      self.fu.wheel_gate_sigma))
+        self._note(r, float(ws.t))
+        self.counters["wheel_accepted" if r.accepted else "wheel_rejected"] += 1
+
+    # ------------------------------------------------------------------ bookkeeping
+    def _note(self, r: UpdateResult, t: float) -> None:
+        if self.update_log is not None:
+            self.update_log.append((t, r))
+        self.ratios[r.kind] = r.test_ratio
+        if r.dof:
+            self.nis[r.kind] = r.nis
+        if not r.accepted and r.test_ratio > 1.0 and not r.kind.startswith("zvu") and r.kind != "gnss.distance":
+            last = self._reject_event_t.get(r.kind, -math.inf)
+            if t - last >= REJECT_EVENT_PERIOD_S:
+                self._reject_event_t[r.kind] = t
+                self.out.event(t, "measurement.rejected", f"{r.kind} test ratio {r.test_ratio:.2f}",
+                               {"kind": r.kind, "test_ratio": r.test_ratio})
+
+    def _filter_events(self, t: float) -> None:
+        if self.filter is None:
+            return
+        for kind, detail in self.filter.pop_events():
+            if kind == "filter.reset":
+                self.counters["resets"] += 1
+                if detail.startswith("position"):
+                    continue  # reported by the engine with its reason
+            self.out.event(t, kind, detail)
+
+    def _hard_reset(self, t: float, why: str) -> None:
+        self.counters["resets"] += 1
+        self.filter = None
+        self._set_att = None
+        self.aligner.heading = None
+        self.last_sol = None
+        self.out.event(t, "filter.reset", f"filter re-initialised: {why}")
+
+    # ------------------------------------------------------------------ modes
+    def _update_mode(self, t: float) -> None:
+        age = t - self.t_last_gnss_ok
+        if age > self.fu.gnss_timeout_s and not self.gnss_lost:
+            self.gnss_lost = True
+            self.out.event(t, "gnss.lost", f"no accepted GNSS for {age:.1f} s")
+        self._set_mode(True, False, age)
+
+    def aligning_mode(self, t: float, t_first_imu: float | None) -> Mode:
+        """The mode while no filter runs (at every output step)."""
+        warm = t_first_imu is not None and t - t_first_imu < self.aligner.al.warmup_s
+        return self._set_mode(False, warm, t - self.t_last_gnss_ok)
+
+    def _set_mode(self, running: bool, warming: bool, age: float) -> Mode:
+        al = self.aligner
+        self.mode = next_mode(ModeInputs(running, warming, al.leveled, al.warm_done, self.stationary,
+                                         self.gnss_lost, age, self.fu.degraded_after_s))
+        return self.mode
