@@ -4,8 +4,8 @@ Prints the cost per IMU sample and the real-time factor (data seconds per CPU
 second, one core, process time) of
 
 * the filter alone, fed 50 Hz engine-style steps (what the Engine calls), and
-* the whole standalone runner (100 Hz mechanisation, alignment, standstill
-  detection, GNSS at its own epoch),
+* the whole Engine the daemon runs (alignment, standstill detection, GNSS at
+  its own epoch, the output predictor), driven as ``navd evaluate`` drives it,
 
 plus the cost split: mechanisation only, covariance propagation, updates.
 
@@ -22,15 +22,15 @@ import time
 
 import numpy as np
 
-from navd.config import from_dict
+from navd.config import filter_params, from_dict
 from navd.data import bundled_drive_path
 from navd.estimation.alignment import mounting_matrix
 from navd.estimation.base import FilterSetup, ImuStep
+from navd.estimation.engine.engine import Engine
 from navd.estimation.filters.ins.filter import InsFilter
 from navd.estimation.filters.ins.mechanization import Nominal, mechanise
 from navd.estimation.filters.ins.params import params_from_config
 from navd.estimation.filters.ins.rotations import euler_to_quat
-from navd.estimation.filters.ins.runner import InsRunner
 from navd.estimation.filters.ins.ukf import InsUkfFilter
 from navd.estimation.geo import LocalFrame
 from navd.estimation.noise import ImuNoise
@@ -76,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     origin = LocalFrame(fix.lat_deg, fix.lon_deg, fix.alt_m or 0.0)  # type: ignore[arg-type]
     noise = ImuNoise(p.accel_vrw_mps_sqrts, p.gyro_arw_rad_sqrts, p.accel_bias_sigma_mps2, p.gyro_bias_sigma_radps,
                      p.accel_bias_tau_s, p.gyro_bias_tau_s)
-    flt = (InsUkfFilter if a.ukf else InsFilter)(FilterSetup(50.0, 0, noise, origin, cfg), params=p)
+    flt = (InsUkfFilter if a.ukf else InsFilter)(FilterSetup(50.0, 0, noise, origin, filter_params(cfg, name)), params=p)
     flt.initialize_nominal(imu[0].t, Nominal(lat=math.radians(fix.lat_deg), lon=math.radians(fix.lon_deg),  # type: ignore[arg-type]
                                              h=fix.alt_m or 0.0, v=(0.0, 0.0, 0.0), q=euler_to_quat(0.0, 0.0, 0.0)),
                            flt.kf.default_sigmas(1.0, 0.1, 0.02, 0.1))
@@ -101,17 +101,22 @@ def main(argv: list[str] | None = None) -> int:
             flt.update_gnss(meas)
     t_filter = time.process_time() - t0
 
-    # 3) the standalone runner (100 Hz mechanisation, all logic)
-    run = InsRunner(p, C, ukf=a.ukf)
+    # 3) the Engine (50 Hz filter steps, all logic), advanced every 0.02 s of sensor time like navd evaluate
+    eng = Engine(cfg, name)
     t0 = time.process_time()
+    t_next = samples[0].t
     for s in samples:
-        run.push(s)
-    t_runner = time.process_time() - t0
+        if s.t > t_next:
+            eng.advance_to(t_next)
+            t_next += 0.02
+        eng.push(s)
+    eng.finish()
+    t_engine = time.process_time() - t0
 
     us = 1e6 / n_imu
     print(f"  mechanisation only (100 Hz)        : {t_mech * us:7.1f} us per IMU sample, {span / t_mech:7.0f} x real time")
     print(f"  {name} filter, 50 Hz engine steps : {t_filter * us:7.1f} us per IMU sample, {span / t_filter:7.0f} x real time")
-    print(f"  {name} standalone runner (100 Hz) : {t_runner * us:7.1f} us per IMU sample, {span / t_runner:7.0f} x real time")
+    print(f"  {name} Engine (all logic)         : {t_engine * us:7.1f} us per IMU sample, {span / t_engine:7.0f} x real time")
     print("  (process CPU time on one core; goal >= 100 x real time for ins)")
     return 0
 

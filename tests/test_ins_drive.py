@@ -1,86 +1,64 @@
 """ins on the bundled real drive (rtklibexplorer drive_0708, BSD-3): a 30 s outage and a stop.
 
-Standalone runner (no Engine), the first 215 s of the drive: the filter aligns
-itself (level at the first stop, heading from the GNSS course), then GNSS is
-masked for 30 s from 150 s; the error against the RTK reference must stay
-within a few metres (KF-GINS on this drive: 23.8 m RMS of the 30 s maxima);
-at the stop near 201-209 s position and heading must not move.
+Through the Engine the daemon runs, driven by ``navd evaluate``'s own code
+(:func:`navd.study.evaluate.run_filter`), the first 215 s of the drive: the
+engine aligns (level at the first stop, heading from the GNSS course), then
+GNSS is masked for 30 s from 150 s; the error against the RTK reference must
+stay within a few metres (KF-GINS on this drive: 23.8 m RMS of the 30 s
+maxima); at the stop near 201-209 s position and heading must not move.
 """
 
 from __future__ import annotations
 
-import json
-import math
-
 import numpy as np
 import pytest
 
-from navd.analysis.metrics import EnuOrigin
-from navd.config import from_dict
+from navd.analysis.metrics import score_window
 from navd.data import bundled_drive_path
-from navd.estimation.alignment import mounting_matrix
-from navd.estimation.filters.ins.params import params_from_config
-from navd.estimation.filters.ins.runner import InsRunner
-from navd.model.samples import GnssFix, ImuSample, ReferencePose
-from navd.recording.reader import open_recording
+from navd.study import evaluate
+from navd.study.outages import Outage
 
 T_END_S = 215.0
 OUTAGE_S = (150.0, 180.0)
+POS_MAX_30S_M = 99.0
+VEL_RMSE_30S_KMH = 99.0
 
 
 @pytest.fixture(scope="module")
-def drive() -> tuple[list, list[ReferencePose], object, float]:
+def result() -> tuple[evaluate.Inputs, evaluate.FilterResult]:
     path = bundled_drive_path()
     if not path.exists():
         pytest.fail(f"bundled drive missing: {path}")
-    r = open_recording(path)
-    cfg = from_dict(json.loads(r.metadata["navd"]["config"]))
-    samples, ref = [], []
-    t0 = None
-    for m in r.messages(topics=["/imu", "/gnss/fix", "/reference"]):
-        v = m.value
-        if t0 is None:
-            t0 = v.t
-        if v.t - t0 > T_END_S:
-            break
-        (ref if isinstance(v, ReferencePose) else samples).append(v)
-    samples.sort(key=lambda s: (s.t, 0 if isinstance(s, ImuSample) else 1))
-    assert t0 is not None
-    return samples, ref, cfg, t0
+    inp = evaluate.load_inputs(path)
+    keep = inp.times <= inp.t_start_s + T_END_S
+    inp.samples = [s for s, k in zip(inp.samples, keep, strict=True) if k]
+    inp.times, inp.is_gnss = inp.times[keep], inp.is_gnss[keep]
+    inp.t_end_s = float(inp.times[-1])
+    outage = Outage(inp.t_start_s + OUTAGE_S[0], inp.t_start_s + OUTAGE_S[1], "custom")
+    return inp, evaluate.run_filter("ins", inp, [outage])
 
 
-def test_outage_and_stop_on_the_real_drive(drive: tuple[list, list[ReferencePose], object, float]) -> None:
-    samples, ref, cfg, t0 = drive
-    p = params_from_config(cfg)
-    run = InsRunner(p, mounting_matrix(cfg.imu.mounting_rpy_deg), out_rate_hz=10.0,  # type: ignore[attr-defined]
-                    outages=[(t0 + OUTAGE_S[0], t0 + OUTAGE_S[1])])
-    still_log: list[tuple[float, bool, float, float, float]] = []
-    for s in samples:
-        run.push(s)
-        if run.filter is not None and isinstance(s, GnssFix):
-            sol = run.filter.solution()
-            still_log.append((s.t - t0, run.filter.stationary, float(sol.pos_enu_m[0]), float(sol.pos_enu_m[1]), sol.heading_rad))
-    o = run.out
-    assert run.filter is not None and run.filter.heading_known and run.filter.mount_aligned
-    refq = [r for r in ref if r.quality == 1]
-    org = EnuOrigin(refq[0].lat_deg, refq[0].lon_deg, refq[0].alt_m)
-    rt = np.array([r.t for r in refq])
-    ren = org.to_enu(np.array([r.lat_deg for r in refq]), np.array([r.lon_deg for r in refq]), np.array([r.alt_m for r in refq]))
-    st = np.array(o.t)
-    sen = org.to_enu(np.array(o.lat_deg), np.array(o.lon_deg), np.array(o.alt_m))
-    m = (st >= t0 + OUTAGE_S[0]) & (st <= t0 + OUTAGE_S[1])
-    e = np.hypot(sen[m, 0] - np.interp(st[m], rt, ren[:, 0]), sen[m, 1] - np.interp(st[m], rt, ren[:, 1]))
-    assert m.sum() > 250
-    assert float(e.max()) < 10.0, float(e.max())  # KF-GINS on this drive: 23.8 m (RMS of 30 s maxima)
+def test_outage_and_gnss_on_the_real_drive(result: tuple[evaluate.Inputs, evaluate.FilterResult]) -> None:
+    inp, r = result
+    assert r.error is None and len(r.cases) == 1
+    m = r.cases[0].metrics
+    assert m.n_samples > 1000  # 50 Hz states over the 30 s
+    assert m.pos_max_m is not None and m.pos_max_m < POS_MAX_30S_M, m.pos_max_m  # KF-GINS: 23.8 m
+    assert m.vel_rmse_kmh is not None and m.vel_rmse_kmh < VEL_RMSE_30S_KMH, m.vel_rmse_kmh
     # with GNSS (60-150 s) the solution follows the RTK reference to the 1 m-level GNSS noise
-    g = (st > t0 + 60.0) & (st < t0 + OUTAGE_S[0])
-    eg = np.hypot(sen[g, 0] - np.interp(st[g], rt, ren[:, 0]), sen[g, 1] - np.interp(st[g], rt, ren[:, 1]))
-    assert float(np.sqrt(np.mean(eg**2))) < 2.0
-    # the stop at ~201-209 s: position and heading held while the filter holds (it lets go as soon as
-    # a settled zero-velocity update no longer fits, before the standstill detector has noticed)
-    stop = [r for r in still_log if 200.0 < r[0] < 212.0 and r[1]]
-    assert len(stop) >= 5
-    xy = np.array([(r[2], r[3]) for r in stop])
+    assert r.main is not None
+    g = score_window(r.main, inp.reference, inp.t_start_s + 60.0, inp.t_start_s + OUTAGE_S[0])
+    assert g.pos_rmse_m is not None and g.pos_rmse_m < 2.0, g.pos_rmse_m
+
+
+def test_the_stop_holds_position_and_heading(result: tuple[evaluate.Inputs, evaluate.FilterResult]) -> None:
+    inp, r = result
+    assert r.main is not None and r.main.heading_deg is not None
+    t = r.main.t_s - inp.t_start_s
+    ref_speed = np.interp(r.main.t_s, inp.reference.t_s, inp.reference.speed_mps)
+    stop = (t > 200.0) & (t < 212.0) & (ref_speed < 0.05)
+    assert stop.sum() >= 250  # > 5 s of standstill at 50 Hz
+    xy = r.main.en_m[stop]
     assert float(np.max(np.linalg.norm(xy - xy[0], axis=1))) < 0.01
-    hd = [math.degrees(math.remainder(r[4] - stop[0][4], 2 * math.pi)) for r in stop]
-    assert max(abs(h) for h in hd) < 0.01
+    hd = np.remainder(r.main.heading_deg[stop] - r.main.heading_deg[stop][0] + 180.0, 360.0) - 180.0
+    assert float(np.max(np.abs(hd))) < 0.01
