@@ -20,8 +20,9 @@ from navd.study.outages import Outage
 
 T_END_S = 215.0
 OUTAGE_S = (150.0, 180.0)
-POS_MAX_30S_M = 99.0
-VEL_RMSE_30S_KMH = 99.0
+HOLD_AFTER_S = 1.5
+POS_MAX_30S_M = 8.0  # through the Engine: 5.5 m
+VEL_RMSE_30S_KMH = 1.6  # 1.05 km/h
 
 
 @pytest.fixture(scope="module")
@@ -35,17 +36,19 @@ def result() -> tuple[evaluate.Inputs, evaluate.FilterResult]:
     inp.times, inp.is_gnss = inp.times[keep], inp.is_gnss[keep]
     inp.t_end_s = float(inp.times[-1])
     outage = Outage(inp.t_start_s + OUTAGE_S[0], inp.t_start_s + OUTAGE_S[1], "custom")
-    return inp, evaluate.run_filter("ins", inp, [outage])
+    # a 1 s outage after the stop: the main run goes on to 5 s after the last outage, i.e. past the stop
+    tail = Outage(inp.t_start_s + 211.0, inp.t_start_s + 212.0, "custom")
+    return inp, evaluate.run_filter("ins", inp, [outage, tail])
 
 
 def test_outage_and_gnss_on_the_real_drive(result: tuple[evaluate.Inputs, evaluate.FilterResult]) -> None:
     inp, r = result
-    assert r.error is None and len(r.cases) == 1
+    assert r.error is None and len(r.cases) == 2
     m = r.cases[0].metrics
-    assert m.n_samples > 1000  # 50 Hz states over the 30 s
+    assert m.n_samples > 1400  # 50 Hz states over the 30 s
     assert m.pos_max_m is not None and m.pos_max_m < POS_MAX_30S_M, m.pos_max_m  # KF-GINS: 23.8 m
     assert m.vel_rmse_kmh is not None and m.vel_rmse_kmh < VEL_RMSE_30S_KMH, m.vel_rmse_kmh
-    # with GNSS (60-150 s) the solution follows the RTK reference to the 1 m-level GNSS noise
+    # with GNSS (60-150 s) the solution follows the RTK reference to the 1 m-level GNSS noise (0.98 m)
     assert r.main is not None
     g = score_window(r.main, inp.reference, inp.t_start_s + 60.0, inp.t_start_s + OUTAGE_S[0])
     assert g.pos_rmse_m is not None and g.pos_rmse_m < 2.0, g.pos_rmse_m
@@ -58,6 +61,9 @@ def test_the_stop_holds_position_and_heading(result: tuple[evaluate.Inputs, eval
     ref_speed = np.interp(r.main.t_s, inp.reference.t_s, inp.reference.speed_mps)
     stop = (t > 200.0) & (t < 212.0) & (ref_speed < 0.05)
     assert stop.sum() >= 250  # > 5 s of standstill at 50 Hz
+    # the engine's standstill detector needs its [zvu] window_s of quiet IMU after the wheels stop
+    stop &= t > t[stop][0] + HOLD_AFTER_S
+    assert stop.sum() >= 200
     xy = r.main.en_m[stop]
     assert float(np.max(np.linalg.norm(xy - xy[0], axis=1))) < 0.01
     hd = np.remainder(r.main.heading_deg[stop] - r.main.heading_deg[stop][0] + 180.0, 360.0) - 180.0
