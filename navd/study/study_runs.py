@@ -120,7 +120,7 @@ def _default_engine(config: Config, name: str) -> Any:
     return Engine(config, name)
 
 
-class _Runner:
+class _EngineDriver:
     """Pushes samples and advances one engine on the step grid t_k = t0 + k * step_s."""
 
     def __init__(self, engine: Any, inputs: Inputs, step_s: float) -> None:
@@ -144,8 +144,8 @@ class _Runner:
         sink.add(self.engine.advance_to(t_next))
         self.k += 1
 
-    def fork(self) -> _Runner:
-        r = _Runner(copy.deepcopy(self.engine), self.inputs, self.step_s)
+    def fork(self) -> _EngineDriver:
+        r = _EngineDriver(copy.deepcopy(self.engine), self.inputs, self.step_s)
         r.k, r.i = self.k, self.i
         return r
 
@@ -169,7 +169,7 @@ def run_filter(
     fork_sinks: list[tuple[Outage, SolutionArrays, float]] = []
     last_report = 0.0
     try:
-        runner = _Runner(factory(inputs.config, name), inputs, step_s)
+        runner = _EngineDriver(factory(inputs.config, name), inputs, step_s)
         pending = list(windows)
         while runner.t(runner.k) < t_stop:
             while pending and runner.t(runner.k + 1) >= pending[0].start_s:
