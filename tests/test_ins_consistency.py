@@ -1,7 +1,7 @@
 """Monte Carlo consistency of ins through the Engine on seeded simulated car drives (turns, a stop, an outage).
 
 The simulated sensors go through the same Engine and scoring as ``navd
-evaluate`` (:mod:`navd.estimation.sim.ins_study`): the engine levels at the
+evaluate`` (:mod:`navd.study.sim_inputs`): the engine levels at the
 initial stop, takes the heading from the GNSS course and runs its GNSS policy;
 the configuration matches the simulator's IMU error model.  Scored against the
 truth: the horizontal position and velocity errors normalised by the published
@@ -22,9 +22,9 @@ import numpy as np
 
 from navd.analysis.metrics import interpolate
 from navd.estimation.sim.ins_sim import SimConfig, simulate
-from navd.estimation.sim.ins_study import sim_config, sim_inputs
 from navd.study import evaluate
 from navd.study.outages import Outage
+from navd.study.sim_inputs import sim_config, sim_inputs
 
 N_RUNS = 4
 CFG = SimConfig(duration_s=120.0, imu_rate_hz=25.0, stop_s=15.0, hills=False)

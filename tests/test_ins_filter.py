@@ -1,7 +1,7 @@
 """The ins / ins-ukf filters: registry, engine protocol, alignment, gating, resets, mounting, odometer.
 
 Unit tests call one filter object; everything on a simulated drive runs through
-the Engine with ``navd evaluate``'s driver (:mod:`navd.estimation.sim.ins_study`).
+the Engine with ``navd evaluate``'s driver (:mod:`navd.study.sim_inputs`).
 """
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ from navd.estimation.filters.ins import InsFilter, InsUkfFilter
 from navd.estimation.geo import LocalFrame
 from navd.estimation.noise import ImuNoise
 from navd.estimation.sim.ins_sim import SimConfig, simulate
-from navd.estimation.sim.ins_study import sim_config, sim_inputs
 from navd.study import evaluate
 from navd.study.outages import Outage
+from navd.study.sim_inputs import sim_config, sim_inputs
 
 DEG = math.pi / 180
 ORIGIN = LocalFrame(40.0, -105.0, 1600.0)
