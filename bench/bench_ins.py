@@ -4,8 +4,8 @@ Prints the cost per IMU sample and the real-time factor (data seconds per CPU
 second, one core, process time) of
 
 * the filter alone, fed 50 Hz engine-style steps (what the Engine calls), and
-* the whole standalone runner (100 Hz mechanisation, alignment, standstill
-  detection, GNSS at its own epoch),
+* the whole Engine the daemon runs (alignment, standstill detection, GNSS at
+  its own epoch, the output predictor), driven as ``navd evaluate`` drives it,
 
 plus the cost split: mechanisation only, covariance propagation, updates.
 
@@ -27,10 +27,10 @@ from navd.config.filters import ins_params as params_from_config
 from navd.data import bundled_drive_path
 from navd.estimation.alignment import mounting_matrix
 from navd.estimation.base import FilterSetup, ImuStep
+from navd.estimation.engine.engine import Engine
 from navd.estimation.filters.ins.filter import InsFilter
 from navd.estimation.filters.ins.mechanization import Nominal, mechanise
 from navd.estimation.filters.ins.rotations import euler_to_quat
-from navd.estimation.filters.ins.runner import InsRunner
 from navd.estimation.filters.ins.ukf import InsUkfFilter
 from navd.estimation.geo import LocalFrame
 from navd.estimation.noise import ImuNoise
@@ -101,17 +101,22 @@ def main(argv: list[str] | None = None) -> int:
             flt.update_gnss(meas)
     t_filter = time.process_time() - t0
 
-    # 3) the standalone runner (100 Hz mechanisation, all logic)
-    run = InsRunner(p, C, ukf=a.ukf)
+    # 3) the Engine (50 Hz filter steps, all logic), advanced every 0.02 s of sensor time like navd evaluate
+    eng = Engine(cfg, name)
     t0 = time.process_time()
+    t_next = samples[0].t
     for s in samples:
-        run.push(s)
-    t_runner = time.process_time() - t0
+        if s.t > t_next:
+            eng.advance_to(t_next)
+            t_next += 0.02
+        eng.push(s)
+    eng.finish()
+    t_engine = time.process_time() - t0
 
     us = 1e6 / n_imu
     print(f"  mechanisation only (100 Hz)        : {t_mech * us:7.1f} us per IMU sample, {span / t_mech:7.0f} x real time")
     print(f"  {name} filter, 50 Hz engine steps : {t_filter * us:7.1f} us per IMU sample, {span / t_filter:7.0f} x real time")
-    print(f"  {name} standalone runner (100 Hz) : {t_runner * us:7.1f} us per IMU sample, {span / t_runner:7.0f} x real time")
+    print(f"  {name} Engine (all logic)         : {t_engine * us:7.1f} us per IMU sample, {span / t_engine:7.0f} x real time")
     print("  (process CPU time on one core; goal >= 100 x real time for ins)")
     return 0
 
