@@ -213,6 +213,17 @@ class FusionConfig:
     vel_std_cap_mps: float = spec(doc="cap of the GNSS velocity std", unit="m/s", minimum=0.01, default=5.0)
     vel_std_default_mps: float = spec(doc="GNSS velocity std when the receiver gives none", unit="m/s", minimum=0.01, default=0.3)
     uere_m: float = spec(doc="position std = HDOP * UERE when the fix has no h_std_m", unit="m", minimum=0.1, default=2.5)
+    no_accuracy_pos_std_m: list[float] = spec(
+        doc="horizontal position std (per axis) of a fix that reports neither a std nor HDOP (e.g. RMC/GLL-only "
+        "receivers, a CSV without accuracy columns), by fix quality: autonomous (GGA 1, 3, 6-8), DGPS/SBAS (2, 9), "
+        "RTK float (5), RTK fixed (4); vertical = 2x; the floor/cap above still apply",
+        unit="m", minimum=0.01, length=4, default_factory=lambda: [3.0, 1.0, 0.5, 0.05])
+    no_accuracy_vel_std_mps: list[float] = spec(
+        doc="velocity std of such a fix, same order (autonomous, DGPS, RTK float, RTK fixed)",
+        unit="m/s", minimum=0.005, length=4, default_factory=lambda: [0.3, 0.2, 0.1, 0.05])
+    zero_sats_std_scale: float = spec(
+        doc="a fix reporting 0 satellites used but a valid position is used (counted as zero_sats) with its "
+        "position and velocity std multiplied by this", minimum=1, default=3.0)
     reset_after_rejected_fixes: int = spec(doc="reset to GNSS after this many consecutive fixes with a rejected GNSS velocity/speed (rejection lock-out)", minimum=1, default=3)
     reset_after_rejected_s: float = spec(doc="reset to GNSS after its measurements were rejected this long", unit="s", minimum=0.5, default=7.0)
     glitch_radius_m: float = spec(doc="reset to GNSS at once when a fix is further than this from the state (0 = off)", unit="m", minimum=0, default=25.0)

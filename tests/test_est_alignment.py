@@ -93,10 +93,11 @@ def test_fix_checks_and_admission() -> None:
                      (GnssFix(t=0.0, quality=1, lat_deg=1.0, lon_deg=2.0, h_std_m=math.nan), "bad_std"),
                      (GnssFix(t=0.0, quality=1, lat_deg=1.0, lon_deg=2.0, h_std_m=1.0, num_sats=3), "few_sats"),
                      (GnssFix(t=0.0, quality=1, lat_deg=1.0, lon_deg=2.0, hdop=20.0), "high_hdop"),
-                     (GnssFix(t=0.0, quality=1, lat_deg=1.0, lon_deg=2.0), "no_accuracy"),
                      (GnssFix(t=0.0, quality=0), "no_fix")):
         c = check_fix(bad, 4, 10.0)
         assert not c.ok and c.reason == why
+    # no std, no HDOP: used with the default std of its quality, flagged (issue 17), never dropped
+    assert check_fix(GnssFix(t=0.0, quality=1, lat_deg=1.0, lon_deg=2.0), 4, 10.0).flags == ("no_accuracy",)
     adm = GnssAdmission(3.0)
     assert [adm.push(t, ok) for t, ok in ((0, True), (1, True), (2, False), (3, True), (5, True), (6, True))] == \
         [False, False, False, False, False, True]

@@ -51,6 +51,26 @@ def _metadata_view(rec: Recording, full_config: bool) -> dict[str, Any]:
     return out
 
 
+def gnss_accuracy(rec: Recording) -> dict[str, int] | None:
+    """Fixes on /gnss/fix without an accuracy (no std, no HDOP: the engine uses the default std of
+    their quality) and with 0 satellites reported; None without /gnss/fix."""
+    from navd.estimation.measurements import has_accuracy
+    from navd.model import topics as tp
+    from navd.model.samples import GnssFix
+
+    if tp.GNSS_FIX not in rec.summary:
+        return None
+    out = {"fixes": 0, "no_accuracy": 0, "zero_sats": 0}
+    for m in rec.messages([tp.GNSS_FIX]):
+        f = m.value
+        if not isinstance(f, GnssFix) or not f.has_fix:
+            continue
+        out["fixes"] += 1
+        out["no_accuracy"] += 0 if has_accuracy(f) else 1
+        out["zero_sats"] += 1 if f.num_sats == 0 else 0
+    return out
+
+
 def info_dict(rec: Recording, full_config: bool = True) -> dict[str, Any]:
     topics = {t: s.to_dict() for t, s in sorted(rec.summary.items())}
     for d in topics.values():  # JSON has no NaN: the "more gaps than listed" marker becomes null
@@ -67,6 +87,7 @@ def info_dict(rec: Recording, full_config: bool = True) -> dict[str, Any]:
         "metadata": _metadata_view(rec, full_config),
         "recovered": rec.recovered,
         "recovery": rec.recovery.to_dict() if rec.recovery else None,
+        "gnss_accuracy": gnss_accuracy(rec),
     }
 
 
@@ -94,6 +115,10 @@ def run(args: argparse.Namespace) -> int:
         w(f"{topic:<22} {(d['schema'] or '(raw)'):<22} {d['count']:>8} {_fmt(d['rate_hz'], '.2f'):>9} "
           f"{_fmt(d['start_s'], '.3f'):>14} {_fmt(d['end_s'], '.3f'):>14} {d['gap_count']:>5} "
           f"{_fmt(d['max_gap_s'], '.3f'):>9}{'' if d['monotonic'] else '  NOT MONOTONIC'}\n")
+    acc = info["gnss_accuracy"]
+    if acc and (acc["no_accuracy"] or acc["zero_sats"]):
+        w(f"\ngnss      {acc['no_accuracy']} of {acc['fixes']} fixes without accuracy (no std, no HDOP: "
+          f"default std by quality, [fusion] no_accuracy_pos_std_m); {acc['zero_sats']} report 0 satellites\n")
     gaps = [(t, g) for t, d in info["topics"].items() for g in d["gaps"] if g[0] is not None]
     if gaps:
         w("\ngaps (> 3x the median interval):\n")

@@ -7,8 +7,9 @@ time base for all files, seconds, any epoch >= 0):
   gyro_y_radps, gyro_z_radps; optional mag_x_ut, mag_y_ut, mag_z_ut.  IMU (body) frame; the
   mounting comes from the configuration ``[imu] mounting_rpy_deg``.
 * ``gnss.csv`` (required): t_s, lat_deg, lon_deg, alt_m; optional vel_n_mps, vel_e_mps, vel_u_mps,
-  speed_mps, course_deg, h_std_m, v_std_m, vel_std_mps, quality, num_sats.  A row with empty
-  lat/lon is a no-fix epoch (quality 0).
+  speed_mps, course_deg, h_std_m, v_std_m, vel_std_mps, quality, num_sats, hdop.  A row with empty
+  lat/lon is a no-fix epoch (quality 0).  Without h_std_m and hdop the engine uses the default std
+  of the fix quality ([fusion] no_accuracy_pos_std_m); the import says so in one warning.
 * ``wheel.csv`` (optional): t_s, speed_mps; optional fl_mps, fr_mps, rl_mps, rr_mps.
 * ``reference.csv`` (optional): t_s, lat_deg, lon_deg, alt_m; optional vel_n_mps, vel_e_mps,
   vel_u_mps, roll_deg, pitch_deg, heading_deg.
@@ -42,8 +43,9 @@ IMU_OPTIONAL = ("mag_x_ut", "mag_y_ut", "mag_z_ut")
 GNSS_REQUIRED = ("t_s", "lat_deg", "lon_deg", "alt_m")
 GNSS_OPTIONAL = (
     "vel_n_mps", "vel_e_mps", "vel_u_mps", "speed_mps", "course_deg", "h_std_m", "v_std_m",
-    "vel_std_mps", "quality", "num_sats",
+    "vel_std_mps", "quality", "num_sats", "hdop",
 )
+ACCURACY_COLUMNS = ("h_std_m", "hdop")
 WHEEL_REQUIRED = ("t_s", "speed_mps")
 WHEEL_OPTIONAL = ("fl_mps", "fr_mps", "rl_mps", "rr_mps")
 REFERENCE_REQUIRED = ("t_s", "lat_deg", "lon_deg", "alt_m")
@@ -59,6 +61,7 @@ class CsvImportResult:
     path: Path
     counts: dict[str, int]
     skipped: dict[str, int] = field(default_factory=dict)
+    no_accuracy: str = ""  # the warning given when fixes lack h_std_m and hdop
 
 
 Row = dict[str, str | None]
@@ -188,6 +191,7 @@ def _gnss(vals: dict[str, float | None]) -> GnssFix:
         v_std_m=vals.get("v_std_m"),
         vel_std_mps=vals.get("vel_std_mps"),
         num_sats=int(ns) if ns is not None else None,
+        hdop=vals.get("hdop"),
     )
     validate(fix)  # out-of-range values (lat 95, quality 12, ...) make the row a skipped one
     return fix
@@ -243,6 +247,9 @@ def import_csv(
         (topics.GNSS_FIX, _convert(d / "gnss.csv", gnss_rows, _gnss, skipped)),
     ]
     present = {"imu.csv": imu_opt, "gnss.csv": gnss_opt}
+    no_accuracy = no_accuracy_note(streams[1][1], cfg)
+    if no_accuracy:
+        log.warning("%s", no_accuracy)
     if (d / "wheel.csv").exists():
         rows, opt = _read_table(d / "wheel.csv", WHEEL_REQUIRED, WHEEL_OPTIONAL)
         counted = list(cfg.can.counted_wheels)
@@ -265,5 +272,24 @@ def import_csv(
         "skipped_rows": skipped,
         "time_base": "t = t_s of the CSV files; log_time = t in ns",
     }
+    if no_accuracy:
+        options["no_accuracy"] = no_accuracy
     path, counts = write_streams(out, cfg, f"neutral CSV folder {d.name}", options, compression, streams)
-    return CsvImportResult(path=path, counts=counts, skipped=skipped)
+    return CsvImportResult(path=path, counts=counts, skipped=skipped, no_accuracy=no_accuracy)
+
+
+def no_accuracy_note(fixes: list[GnssFix], cfg: navd_config.Config) -> str:
+    """The one warning for fixes without h_std_m and hdop ("" when every fix has an accuracy)."""
+    from navd.estimation.measurements import QUALITY_CLASS_NAMES, has_accuracy, quality_class
+
+    lacking = [f for f in fixes if f.has_fix and not has_accuracy(f)]
+    if not lacking:
+        return ""
+    fu = cfg.fusion
+    used = sorted({quality_class(f.quality) for f in lacking})
+    stds = ", ".join(f"{QUALITY_CLASS_NAMES[c]} {fu.no_accuracy_pos_std_m[c]:g} m / {fu.no_accuracy_vel_std_mps[c]:g} m/s"
+                     for c in used)
+    n_fix = sum(1 for f in fixes if f.has_fix)
+    return (f"no accuracy in gnss.csv: using the default std by fix quality ({stds}; [fusion] "
+            f"no_accuracy_pos_std_m, no_accuracy_vel_std_mps) for {len(lacking)} of {n_fix} fixes "
+            f"(columns h_std_m and hdop are empty or absent)")
