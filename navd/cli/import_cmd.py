@@ -24,6 +24,7 @@ FORMATS: dict[str, str] = {
     "csv": "",
     "nmea": "navd.importers.nmea_log",
     "can": "navd.importers.can_log",
+    "kingston": "",
 }
 
 
@@ -164,4 +165,40 @@ def _run_csv(args: argparse.Namespace) -> int:
     return _report(args, result.path, result.counts)
 
 
-_BUILTIN = {"rtklib": _register_rtklib, "csv": _register_csv}
+# --------------------------------------------------------------------------- kingston
+
+
+def _register_kingston(fmt: Any) -> None:
+    p: argparse.ArgumentParser = fmt.add_parser(
+        "kingston",
+        help="Kingston 2008 van drive (.mat files: 10 Hz IMU, GPS-only fixes, OBD-II speed, SPAN reference)",
+        description="Import the Full_IMU_Mechanization Kingston drive folder (bundled in "
+        "navd/data/kingston-2008-van/). Time base: GPS seconds of week 1485; heights ellipsoidal.",
+    )
+    p.add_argument("dir", metavar="DIR", help="folder with f_w_IMSseconds_dt.mat, rover/Mat/, OBDII_Speed/")
+    _common(p)
+    p.add_argument("--max-duration-s", type=float, default=None, metavar="S",
+                   help="keep only the first S seconds of the drive (default: all)")
+    p.add_argument("--no-obd", action="store_true",
+                   help="leave the OBD-II speed out (/odometry/wheel): an IMU + GNSS only recording")
+    p.add_argument("--no-mounting", action="store_true",
+                   help="do not put the IMU mounting, rate and OBD speed noise into the stored config")
+    p.set_defaults(func=_run_kingston)
+
+
+def _run_kingston(args: argparse.Namespace) -> int:
+    from navd.importers import kingston
+
+    result = kingston.import_kingston(
+        args.dir,
+        _check_out(args.out),
+        config=navd_config.load(args.config) if args.config else None,
+        apply_mounting=not args.no_mounting,
+        max_duration_s=args.max_duration_s,
+        obd=not args.no_obd,
+        compression=args.compression,
+    )
+    return _report(args, result.path, result.counts)
+
+
+_BUILTIN = {"rtklib": _register_rtklib, "csv": _register_csv, "kingston": _register_kingston}
