@@ -227,5 +227,5 @@ def import_kingston(
     streams += [(topics.WHEEL, wheels)] if obd else []
     path, counts = write_streams(out, cfg, f"Kingston 2008 van drive {d.name}", options, compression,
                                  [*streams, (topics.IMU, imus)])
-    ts = [m.t for m in (*imus, *fixes, *refs)]
+    ts = [s.t for s in imus] + [f.t for f in fixes] + [r.t for r in refs]
     return KingstonImportResult(path, counts, geoid_sep, min(ts), max(ts))
