@@ -98,3 +98,16 @@ def test_all_rows_bad(tmp_path: Path) -> None:
                 gnss="t_s,lat_deg,lon_deg,alt_m\n1,2,3,4\n")
     with pytest.raises(UsageError, match="imu.csv: no usable rows .*t_s is negative"):
         import_csv(d, tmp_path / "x.mcap")
+
+
+def test_hdop_column_and_the_no_accuracy_warning(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """An hdop column is an accuracy (no warning); a fix with neither h_std_m nor hdop is counted in one warning."""
+    gnss = "t_s,lat_deg,lon_deg,alt_m,hdop,quality\n10.0,40.1,-105.1,1600.5,1.3,1\n11.0,40.1,-105.1,1600.5,,2\n"
+    d = _folder(tmp_path, imu=IMU, gnss=gnss)
+    with caplog.at_level("WARNING"):
+        res = import_csv(d, tmp_path / "o.mcap")
+    fixes: list[GnssFix] = [m.value for m in open_recording(res.path).messages("/gnss/fix")]
+    assert fixes[0].hdop == 1.3 and fixes[1].hdop is None
+    lines = [r.getMessage() for r in caplog.records if "no accuracy in gnss.csv" in r.getMessage()]
+    assert len(lines) == 1 and "DGPS 1 m / 0.2 m/s" in lines[0] and "for 1 of 2 fixes" in lines[0]
+    assert json.loads(open_recording(res.path).metadata["navd"]["import_options"])["no_accuracy"] == lines[0]
