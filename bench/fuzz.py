@@ -1,0 +1,220 @@
+"""Long-run fuzzing of navd's inputs: ``python bench/fuzz.py --target nmea --inputs 1000000``.
+
+Targets (tests/fuzz/fuzz_targets.py): nmea, sdk, legacy, can (stream decoders: any bytes,
+counters add up, every sample passes its schema, a clean stream after damage still
+decodes), dbc, toml, csv, rtklib, mcap (files: a result or the documented one-line error).
+
+Engine: atheris (coverage-guided libFuzzer, ``pip install -e '.[fuzz]'``) when it imports,
+else a mutation loop over the seeds without coverage feedback (said in the output).
+Every input that raises or breaks a property is saved under
+tests/data/fuzz_crashes/<target>/ (tests/fuzz/test_fuzz_crashes.py replays them); the run
+goes on and counts them.  One line per target: inputs, inputs/s, escaped exceptions.
+
+    python bench/fuzz.py --target nmea --inputs 1000000
+    python bench/fuzz.py --target all --inputs 100000 --json fuzz.json
+    python bench/fuzz.py --make-seeds      # rebuild tests/data/fuzz_seeds/ from real streams
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests" / "fuzz"))
+
+import fuzz_targets as ft  # noqa: E402
+
+# modules whose code the coverage feedback should see, per target (imported before instrumenting)
+MODULES = {
+    "nmea": ["drivers.nmea", "pynmea2"],
+    "sdk": ["drivers.motionnode", "firmware_interface.sdk_stream", "firmware_interface.sdk", "drivers.timebase"],
+    "legacy": ["drivers.motionnode", "firmware_interface.legacy", "drivers.timebase"],
+    "can": ["drivers.can_odometry", "cantools"],
+    "dbc": ["drivers.can_odometry", "cantools"],
+    "toml": ["navd.config", "tomllib"],
+    "csv": ["navd.importers.csv_dataset", "navd.importers.writer"],
+    "rtklib": ["navd.importers.rtklib"],
+    "mcap": ["navd.recording.reader", "mcap.reader", "mcap.stream_reader"],
+}
+
+
+class Stats:
+    def __init__(self, target: str, limit: int, splice_every: int = 8) -> None:
+        self.target = target
+        self.splice_every = splice_every if target in ft.STREAM_TARGETS else 0
+        self.limit = limit
+        self.n = 0
+        self.escaped = 0
+        self.properties = 0
+        self.kinds: dict[str, int] = {}
+        self.saved: list[str] = []
+        self.t0 = time.monotonic()
+
+    def one(self, data: bytes) -> None:
+        self.n += 1
+        try:
+            with ft.quiet():
+                ft.CHECKS[self.target](data)
+                if self.splice_every and self.n % self.splice_every == 0:  # the splice costs a clean decode
+                    ft.check_spliced(self.target, data)
+        except AssertionError as e:
+            self.properties += 1
+            self._keep(data, "AssertionError: " + str(e).splitlines()[0][:120] if str(e) else "AssertionError")
+        except Exception as e:  # the finding: an exception escaped navd's code
+            self.escaped += 1
+            where = traceback.extract_tb(e.__traceback__)[-1]
+            self._keep(data, f"{type(e).__name__} at {Path(where.filename).name}:{where.lineno}")
+
+    def _keep(self, data: bytes, kind: str) -> None:
+        kind = re.sub(r"\d+", "N", kind)  # one kind per message shape, not per byte count
+        first = kind not in self.kinds
+        self.kinds[kind] = self.kinds.get(kind, 0) + 1
+        if first and len(self.saved) < 50:  # one input per distinct failure is enough to replay it
+            self.saved.append(str(ft.save_crash(self.target, data).relative_to(ROOT)))
+
+    def doc(self, engine: str) -> dict[str, Any]:
+        dt = time.monotonic() - self.t0
+        return {"target": self.target, "engine": engine, "inputs": self.n, "seconds": round(dt, 1),
+                "inputs_per_s": round(self.n / dt) if dt > 0 else 0, "escaped_exceptions": self.escaped,
+                "property_failures": self.properties, "failures": self.kinds, "saved": self.saved}
+
+
+def report(doc: dict[str, Any], json_path: str | None) -> None:
+    print(f"fuzz {doc['target']:<7} {doc['inputs']:>9} inputs in {doc['seconds']:7.1f} s "
+          f"({doc['inputs_per_s']:>6} inputs/s, {doc['engine']}): {doc['escaped_exceptions']} escaped exceptions, "
+          f"{doc['property_failures']} property failures", flush=True)
+    for kind, n in doc["failures"].items():
+        print(f"    {n:>7} x {kind}", flush=True)
+    for p in doc["saved"]:
+        print(f"    saved {p}", flush=True)
+    if json_path:
+        Path(json_path).write_text(json.dumps(doc, indent=2) + "\n")
+
+
+def run_atheris(target: str, n: int, max_time: int, json_path: str | None) -> int:
+    import importlib
+
+    import atheris
+
+    # coverage for navd's own packages and the parser under test, not numpy/scipy (instrumenting all
+    # loaded code takes minutes and slows every input)
+    include = sorted({m.split(".")[0] for m in MODULES[target]} | {"drivers", "firmware_interface", "navd"})
+    with atheris.instrument_imports(include=include):
+        for m in MODULES[target]:
+            importlib.import_module(m)
+    if target in ft.STREAM_TARGETS:  # build the decoder and the clean tail outside the measured loop
+        ft.decoder(target)
+        ft.valid_tail(target)
+    stats = Stats(target, n)
+    corpus = Path(tempfile.mkdtemp(prefix=f"navd-fuzz-{target}-"))
+    for i, s in enumerate(ft.seeds(target)):
+        (corpus / f"seed{i}").write_bytes(s)
+    # stream inputs stay short (a few sentences / frames): more inputs per second, as libFuzzer advises
+    max_len = 512 if target in ft.STREAM_TARGETS else max([4096, *(len(s) for s in ft.seeds(target))])
+
+    def finish() -> None:
+        doc = stats.doc("atheris (coverage-guided)")
+        report(doc, json_path)
+        shutil.rmtree(corpus, ignore_errors=True)
+        sys.stdout.flush()
+        os._exit(1 if stats.escaped or stats.properties else 0)
+
+    deadline = time.monotonic() + max_time
+
+    def one_input(data: bytes) -> None:
+        stats.one(data)
+        if stats.n >= n or (stats.n % 1000 == 0 and time.monotonic() > deadline):
+            finish()
+
+    args = [sys.argv[0], f"-max_len={max_len}", "-timeout=20", "-rss_limit_mb=6000", "-print_final_stats=0",
+            f"-runs={n + 1000}", str(corpus)]
+    atheris.Setup(args, one_input)
+    with open(os.devnull, "w") as devnull:  # libFuzzer's progress lines go to stderr
+        os.dup2(devnull.fileno(), 2)
+        atheris.Fuzz()
+    finish()
+    return 0
+
+
+def run_mutation(target: str, n: int, max_time: int, json_path: str | None, seed: int = 1) -> int:
+    rnd = random.Random(seed)
+    pool = ft.seeds(target)
+    stats = Stats(target, n)
+    deadline = time.monotonic() + max_time
+    for s in pool:
+        stats.one(s)
+    while stats.n < n and time.monotonic() < deadline:
+        data = pool[rnd.randrange(len(pool))]
+        for _ in range(1 + rnd.randrange(4)):
+            data = ft.mcap_reorder(data, rnd) if target == "mcap" and rnd.random() < 0.2 else ft.mutate(data, rnd, pool)
+        stats.one(data)
+    doc = stats.doc("mutation loop (no coverage feedback)")
+    report(doc, json_path)
+    return 1 if stats.escaped or stats.properties else 0
+
+
+def run_all(args: argparse.Namespace) -> int:
+    """Each target in its own process (libFuzzer runs once per process)."""
+    rc = 0
+    docs = []
+    for t in ft.TARGETS:
+        with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as tmp:
+            out = tmp.name
+        cmd = [sys.executable, __file__, "--target", t, "--inputs", str(args.inputs), "--max-time",
+               str(args.max_time), "--json", out] + (["--no-atheris"] if args.no_atheris else [])
+        rc |= subprocess.call(cmd)
+        try:
+            docs.append(json.loads(Path(out).read_text()))
+        except (OSError, ValueError):
+            docs.append({"target": t, "error": "no result (the run died)"})
+            rc |= 1
+        Path(out).unlink(missing_ok=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(docs, indent=2) + "\n")
+    return rc
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--target", choices=[*ft.TARGETS, "all"])
+    p.add_argument("--inputs", type=int, default=100_000, help="inputs to run (default 100000)")
+    p.add_argument("--max-time", type=int, default=3600, metavar="S", help="stop after S seconds (default 3600)")
+    p.add_argument("--json", metavar="PATH", help="also write the result as JSON")
+    p.add_argument("--no-atheris", action="store_true", help="use the mutation loop even when atheris imports")
+    p.add_argument("--make-seeds", action="store_true", help="rebuild tests/data/fuzz_seeds/ and exit")
+    args = p.parse_args(argv)
+    if args.make_seeds:
+        from fuzz_seeds import make_seeds
+
+        make_seeds()
+        return 0
+    if not args.target:
+        p.error("--target is required")
+    if args.target == "all":
+        return run_all(args)
+    if not args.no_atheris:
+        try:
+            import atheris  # noqa: F401
+        except ImportError:
+            print("atheris is not installed (pip install -e '.[fuzz]'): mutation loop without coverage feedback",
+                  file=sys.stderr)
+        else:
+            return run_atheris(args.target, args.inputs, args.max_time, args.json)
+    return run_mutation(args.target, args.inputs, args.max_time, args.json)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
