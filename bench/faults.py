@@ -3,7 +3,8 @@ every fault that can be injected today and writes the table to docs/reliability.
 
 One row per fault: what is injected, what the user should see, what was observed, pass/fail.
 Every row that ran also audits the recording: /nav/state never holds NaN, and the position never
-jumps (implied speed > 70 m/s between consecutive states) without an event within 2 s.
+jumps (a step > 10 m implying > 70 m/s between consecutive states) without an event within 2 s.
+Device faults start 40 s after launch (the daemon is navigating by then, even on a loaded machine).
 Faults the emulators cannot inject yet are listed as "not injectable yet", never as a pass.
 
     python bench/faults.py                  # the whole matrix (about 20 min on 2 busy cores)
@@ -14,7 +15,6 @@ Faults the emulators cannot inject yet are listed as "not injectable yet", never
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import os
@@ -35,7 +35,10 @@ sys.path.insert(0, str(ROOT))
 DOC = ROOT / "docs" / "reliability.md"
 NAVD = [sys.executable, "-c", "import sys; from navd.cli import main; sys.exit(main())"]
 START_TIMEOUT_S = 240.0  # the demo loads the bundled drive first: slow on a loaded machine
+# A jump: a step of more than JUMP_M between consecutive states that also implies more than MAX_SPEED_MPS
+# (a GNSS update moves the state by a metre or two at once: that is a correction, not a jump).
 MAX_SPEED_MPS = 70.0
+JUMP_M = 10.0
 # The recorder's flush period in the kill rows.  The default (1.0 s) bounds the loss at one period plus the
 # recorder queue's latency: 1.02 s was measured on a loaded machine, over the issue's 1 s.
 KILL_FLUSH_S = 0.5
@@ -116,14 +119,15 @@ def _quiet_reader() -> None:
     logging.getLogger("navd.recording").setLevel(logging.ERROR)  # each .part read warns that it was cut
 
 
-def audit(path: Path) -> tuple[int, int, list[str]]:
-    """(states with NaN, jumps without an event, modes in order) of a recording."""
+def audit(path: Path) -> tuple[int, list[str], list[str]]:
+    """(states with NaN, jumps without an event near them, modes in order) of a recording."""
     from navd.model import topics
     from navd.recording.reader import open_recording
 
     rec = open_recording(path)
-    events = [m.value.t for m in rec.messages(topics.NAV_EVENTS, validate=False)]
-    nan = jumps = 0
+    events = [(m.value.t, m.value.kind) for m in rec.messages(topics.NAV_EVENTS, validate=False)]
+    nan = 0
+    jumps: list[str] = []
     modes: list[str] = []
     prev: Any = None
     for m in rec.messages(topics.NAV_STATE, validate=False):
@@ -136,8 +140,11 @@ def audit(path: Path) -> tuple[int, int, list[str]]:
         if prev is not None and None not in (s.lat_deg, prev.lat_deg) and s.t > prev.t:
             dn = (s.lat_deg - prev.lat_deg) * 111_320.0
             de = (s.lon_deg - prev.lon_deg) * 111_320.0 * math.cos(math.radians(s.lat_deg))
-            if math.hypot(dn, de) / (s.t - prev.t) > MAX_SPEED_MPS and not any(abs(e - s.t) < 2 for e in events):
-                jumps += 1
+            d = math.hypot(dn, de)
+            if d > JUMP_M and d / (s.t - prev.t) > MAX_SPEED_MPS and not any(abs(t - s.t) < 2 for t, _ in events):
+                near = min(events, key=lambda e: abs(e[0] - s.t), default=None)
+                jumps.append(f"{d:.1f} m in {s.t - prev.t:.3f} s ({s.mode}"
+                             + (f", nearest event {near[1]} {near[0] - s.t:+.1f} s)" if near else ")"))
         prev = s
     return nan, jumps, modes
 
@@ -146,15 +153,21 @@ def recordings(d: Path) -> list[Path]:
     return sorted(p for p in d.glob("*.mcap*") if p.is_file())
 
 
-def audited(rows_ok: bool, observed: str, files: list[Path]) -> tuple[bool, str]:
-    nan = jumps = 0
+def audited(rows_ok: bool, observed: str, files: list[Path], want_mode: str = "") -> tuple[bool, str]:
+    nan, errors = 0, 0
+    jumps: list[str] = []
     modes: list[str] = []
-    for f in files:
-        with contextlib.suppress(Exception):
+    for f in sorted(files):
+        try:
             a, b, m = audit(f)
-            nan, jumps, modes = nan + a, jumps + b, modes + m
-    ok = rows_ok and nan == 0 and jumps == 0
-    return ok, f"{observed}; modes {'>'.join(dict.fromkeys(modes)) or '-'}; NaN states {nan}, unexplained jumps {jumps}"
+        except Exception:  # an unreadable file is a failed audit, not a skipped one
+            errors += 1
+            continue
+        nan, jumps, modes = nan + a, jumps + b, modes + m
+    ok = rows_ok and nan == 0 and not jumps and errors == 0 and (not want_mode or want_mode in modes)
+    seq = [m for i, m in enumerate(modes) if i == 0 or modes[i - 1] != m]
+    return ok, (f"{observed}; modes {'>'.join(seq) or '-'}; NaN states {nan}; jumps without event {len(jumps)}"
+                + (f" ({'; '.join(jumps[:2])})" if jumps else "") + (f"; {errors} files unreadable" if errors else ""))
 
 
 # ---------------------------------------------------------------------- rows
@@ -231,10 +244,11 @@ def _flip(t: tuple[bool, str]) -> tuple[str, bool]:
     return t[1], t[0]
 
 
-def row_device_fault(work: Path, fault: str, title: str, expected: str, want_events: tuple[str, ...]) -> Row:
+def row_device_fault(work: Path, fault: str, title: str, expected: str, want_events: tuple[str, ...],
+                     want_mode: str = "") -> Row:
     d = work / fault.split("@")[0]
     d.mkdir()
-    demo = Demo(work, d, 30.0, faults=[fault], name=fault.split("@")[0])
+    demo = Demo(work, d, 75.0, faults=[fault], name=fault.split("@")[0])
     rc = demo.wait()
     s = demo.summary()
     events = s.get("events", [])
@@ -243,7 +257,7 @@ def row_device_fault(work: Path, fault: str, title: str, expected: str, want_eve
     ok = rc == 0 and len(seen) == len(want_events)
     return Row(title, expected, *_flip(audited(
         ok, f"exit {rc}; events {', '.join(kinds) or '-'}; final mode {(s.get('final_state') or {}).get('mode')}",
-        recordings(d))))
+        recordings(d), want_mode)))
 
 
 def _tmpfs(path: Path, size_kb: int) -> bool:
@@ -368,11 +382,13 @@ def main(argv: list[str] | None = None) -> int:
         ("kill", lambda: row_kills(work, args.kills, rnd)),
         ("sigterm", lambda: [row_sigterm_rotation(work)]),
         ("gnss", lambda: [
-            row_device_fault(work, "gnss-silence@10:6", "silent GNSS for 6 s (emulator sends nothing)",
-                             "event gnss.lost; dead reckoning, then GNSS again", ("gnss.lost",)),
-            row_device_fault(work, "gnss-unplug@10:6", "GNSS unplugged for 6 s, then replugged",
-                             "event gnss.lost; the driver reopens the device; GNSS again", ("gnss.lost",))]),
-        ("imu", lambda: [row_device_fault(work, "imu-unplug@10:4", "IMU unplugged for 4 s, then replugged",
+            row_device_fault(work, "gnss-silence@40:8", "silent GNSS for 8 s (emulator sends nothing)",
+                             "event gnss.lost, mode outage (dead reckoning), then gnss.restored",
+                             ("gnss.lost", "gnss.restored"), "outage"),
+            row_device_fault(work, "gnss-unplug@40:8", "GNSS unplugged for 8 s, then replugged",
+                             "event gnss.lost, mode outage; the driver reopens the device; gnss.restored",
+                             ("gnss.lost", "gnss.restored"), "outage")]),
+        ("imu", lambda: [row_device_fault(work, "imu-unplug@40:4", "IMU unplugged for 4 s, then replugged",
                                           "event imu.lost; the driver reopens the device; the filter goes on",
                                           ("imu.lost",))]),
         ("disk", lambda: [row_disk_full(work)]),

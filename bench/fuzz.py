@@ -102,6 +102,32 @@ def report(doc: dict[str, Any], json_path: str | None) -> None:
         print(f"    saved {p}", flush=True)
     if json_path:
         Path(json_path).write_text(json.dumps(doc, indent=2) + "\n")
+    if WRITE_DOC:
+        write_doc(doc)
+
+
+WRITE_DOC = False
+
+
+DOC = ROOT / "docs" / "reliability.md"
+DOC_HEAD = ("| target | engine | inputs | inputs/s | escaped exceptions | property failures | date |",
+            "|---|---|---|---|---|---|---|")
+
+
+def write_doc(doc: dict[str, Any]) -> None:
+    """Put this run's row into the fuzz table of docs/reliability.md (one row per target, newest wins)."""
+    text = DOC.read_text()
+    start, end = "<!-- fuzz:start -->", "<!-- fuzz:end -->"
+    if start not in text or end not in text:
+        return
+    inner = text[text.index(start) + len(start): text.index(end)]
+    rows = {ln.split("|")[1].strip(): ln for ln in inner.splitlines() if ln.startswith("| ") and "---" not in ln
+            and not ln.startswith("| target")}
+    rows[doc["target"]] = (f"| {doc['target']} | {doc['engine']} | {doc['inputs']:,} | {doc['inputs_per_s']:,} | "
+                           f"{doc['escaped_exceptions']} | {doc['property_failures']} | "
+                           f"{time.strftime('%Y-%m-%d', time.gmtime())} |")
+    body = "\n".join([*DOC_HEAD, *(rows[t] for t in ft.TARGETS if t in rows)])
+    DOC.write_text(text[: text.index(start) + len(start)] + "\n" + body + "\n" + text[text.index(end):])
 
 
 def run_atheris(target: str, n: int, max_time: int, json_path: str | None) -> int:
@@ -174,7 +200,8 @@ def run_all(args: argparse.Namespace) -> int:
         with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as tmp:
             out = tmp.name
         cmd = [sys.executable, __file__, "--target", t, "--inputs", str(args.inputs), "--max-time",
-               str(args.max_time), "--json", out] + (["--no-atheris"] if args.no_atheris else [])
+               str(args.max_time), "--json", out] + (["--no-atheris"] if args.no_atheris else []) + (
+                   ["--doc"] if args.doc else [])
         rc |= subprocess.call(cmd)
         try:
             docs.append(json.loads(Path(out).read_text()))
@@ -195,7 +222,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", metavar="PATH", help="also write the result as JSON")
     p.add_argument("--no-atheris", action="store_true", help="use the mutation loop even when atheris imports")
     p.add_argument("--make-seeds", action="store_true", help="rebuild tests/data/fuzz_seeds/ and exit")
+    p.add_argument("--doc", action="store_true", help="put the result into the table in docs/reliability.md")
     args = p.parse_args(argv)
+    global WRITE_DOC
+    WRITE_DOC = args.doc
     if args.make_seeds:
         from fuzz_seeds import make_seeds
 

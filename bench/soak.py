@@ -173,6 +173,16 @@ def main(argv: list[str] | None = None) -> int:
            "--config", str(work / "soak.toml"), "--listen", f"tcp/127.0.0.1:{port}"]
     log = open(work / "demo.err", "wb")  # noqa: SIM115 - open for the life of the child
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log, env=env)
+    try:
+        return _soak(args, proc, wd, work, out, port, log)
+    finally:
+        if proc.poll() is None:  # interrupted: never leave the daemon running
+            proc.kill()
+            proc.wait()
+
+
+def _soak(args: argparse.Namespace, proc: subprocess.Popen[bytes], wd: Watchdog, work: Path, out: Path, port: int,
+          log: Any) -> int:
     deadline = time.monotonic() + 300
     while "ready (" not in (work / "demo.err").read_text(errors="replace"):
         if proc.poll() is not None or time.monotonic() > deadline:
