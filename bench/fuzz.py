@@ -166,6 +166,7 @@ def run_atheris(target: str, n: int, max_time: int, json_path: str | None) -> in
             finish()
 
     args = [sys.argv[0], f"-max_len={max_len}", "-timeout=20", "-rss_limit_mb=6000", "-print_final_stats=0",
+            f"-artifact_prefix={corpus}/",
             f"-runs={n + 1000}", str(corpus)]
     atheris.Setup(args, one_input)
     with open(os.devnull, "w") as devnull:  # libFuzzer's progress lines go to stderr

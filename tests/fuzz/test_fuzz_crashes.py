@@ -52,3 +52,35 @@ def test_imu_burst_at_open_gets_increasing_times(target: str) -> None:
     out += dec.flush(1001.0)
     ts = [s.t for s in out]
     assert all(b > a for a, b in zip(ts, ts[1:], strict=False)), "equal IMU sample times in a burst"
+
+
+def _raw_chunks(path: object) -> list[tuple[float, bytes]]:
+    import gzip
+    import struct
+    from pathlib import Path
+
+    assert isinstance(path, Path)
+    data, out, pos = gzip.decompress(path.read_bytes()), [], 0
+    while pos < len(data):
+        t_ns, n = struct.unpack_from("<qI", data, pos)
+        out.append((t_ns / 1e9, data[pos + 12 : pos + 12 + n]))
+        pos += 12 + n
+    return out
+
+
+@pytest.mark.xfail(reason="known finding F5 (docs/reliability.md): the MotionNode decoder's gap estimate runs "
+                   "away on a CPU-starved stream (missing_samples ~1e22, sample times to -1e63)", strict=False)
+def test_imu_times_follow_the_host_clock_on_a_cpu_starved_stream() -> None:
+    """/raw/imu of the 15 min soak on a loaded machine (2 cores, load ~17), as the daemon read it: every
+    sample time must stay finite, within 5 s of its arrival, and never step back."""
+    import math
+
+    chunks = _raw_chunks(ft.CRASHES_DIR / "soak" / "raw_imu_cpu_starved.bin.gz")
+    dec = ft.decoder("sdk")
+    prev = -math.inf
+    for t, b in chunks:
+        for s in dec.feed(b, t):
+            assert math.isfinite(s.t) and abs(s.t - t) < 5.0, f"sample time {s.t} at arrival {t}"
+            assert s.t >= prev, f"sample time steps back {prev} -> {s.t}"
+            prev = s.t
+    assert dec.counters()["missing_samples"] < 100, dec.counters()
