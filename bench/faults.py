@@ -260,9 +260,10 @@ def row_device_fault(work: Path, fault: str, title: str, expected: str, want_eve
         recordings(d), want_mode)))
 
 
-def _tmpfs(path: Path, size_kb: int) -> bool:
+def _tmpfs(path: Path, size_kb: int, ro: bool = False) -> bool:
     path.mkdir(parents=True, exist_ok=True)
-    return subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size_kb}k", "tmpfs", str(path)],
+    opts = f"size={size_kb}k" + (",ro" if ro else "")
+    return subprocess.run(["mount", "-t", "tmpfs", "-o", opts, "tmpfs", str(path)],
                           capture_output=True).returncode == 0
 
 
@@ -293,15 +294,13 @@ def row_disk_full(work: Path) -> Row:
 
 def row_readonly(work: Path) -> Row:
     d = work / "ro"
-    title = "record directory read-only (tmpfs remounted ro 8 s after start)"
+    # a live remount to ro fails while the recorder holds a file open for writing ("mount point is busy")
+    title = "record directory read-only (a read-only tmpfs from the start; root ignores chmod)"
     expected = "navigation goes on (exit 0, states published); the recorder reports the error (event/diagnostic)"
-    if not _tmpfs(d, 20_000):
+    if not _tmpfs(d, 20_000, ro=True):
         return Row(title, expected, "cannot mount a tmpfs here (needs root)", None)
     try:
         demo = Demo(work, d, 30.0, name="ro")
-        demo.wait_ready()
-        time.sleep(8.0)
-        subprocess.run(["mount", "-o", "remount,ro", str(d)], check=True)
         rc = demo.wait()
         s = demo.summary()
         rec_events = sorted({e.split(":")[0] for e in s.get("events", []) if e.startswith("recording")})
@@ -342,7 +341,7 @@ NOT_YET = [
     ("Zenoh router going away and coming back", "the demo publishes in peer mode; no router to stop"),
     ("host wall clock stepped by an hour", "needs CAP_SYS_TIME / a time namespace; not done by the runner"),
     ("process starved of CPU for 2 s", "SIGSTOP/SIGCONT of the daemon would also stop the emulators "
-     "(same process): needs the emulators in their own process"),
+     "(same process): needs the emulators in their own process. The loaded machine did it by itself in the soak: F5"),
 ]
 
 
@@ -352,6 +351,23 @@ def table(rows: list[Row]) -> str:
     for r in rows:
         out.append(f"| {r.fault} | {r.expected} | {r.observed.replace('|', '/')} | {r.verdict} |")
     return "\n".join(out)
+
+
+def merge_doc(rows: list[Row]) -> None:
+    """A partial run (--only): replace the table's rows of the same faults (matched on their first 3 words)."""
+    text = DOC.read_text()
+    start, end = "<!-- faults:start -->", "<!-- faults:end -->"
+    a, b = text.index(start), text.index(end)
+    lines = text[a:b].splitlines()
+    for r in rows:
+        head = " ".join(r.fault.split()[:3])
+        new = f"| {r.fault} | {r.expected} | {r.observed.replace('|', '/')} | {r.verdict} |"
+        hit = [i for i, ln in enumerate(lines) if ln.startswith("| " + head)]
+        if hit:
+            lines[hit[0]] = new
+        else:
+            lines.append(new)
+    DOC.write_text(text[:a] + "\n".join(lines) + "\n" + text[b:])
 
 
 def write_doc(rows: list[Row], cmd: str, seconds: float) -> None:
@@ -412,6 +428,8 @@ def main(argv: list[str] | None = None) -> int:
     cmd = "python bench/faults.py" + (f" --kills {args.kills}" if args.kills != 20 else "")
     if not args.no_doc and not only:
         write_doc(rows, cmd, time.monotonic() - t0)
+    elif not args.no_doc and DOC.exists() and "<!-- faults:start -->" in DOC.read_text():
+        merge_doc(rows)
     shutil.rmtree(work, ignore_errors=True)
     return 0 if all(r.ok is not False for r in rows) else 1
 
