@@ -1,0 +1,86 @@
+"""Every input the fuzzers found failing (tests/data/fuzz_crashes/<target>/) stays a regression case.
+
+``bench/fuzz.py`` saves them; the ones of a bug not fixed yet are listed in
+tests/data/fuzz_crashes/known_bugs.json (file -> bug id in docs/reliability.md) and expected
+to fail until the fix lands; every other saved input must pass all properties.
+"""
+
+from __future__ import annotations
+
+import json
+
+import fuzz_targets as ft
+import pytest
+
+KNOWN_FILE = ft.CRASHES_DIR / "known_bugs.json"
+KNOWN: dict[str, str] = json.loads(KNOWN_FILE.read_text()) if KNOWN_FILE.exists() else {}
+
+CASES = [pytest.param(t, p, id=f"{t}/{p.name}",
+                      marks=[pytest.mark.xfail(reason=f"known bug {KNOWN[f'{t}/{p.name}']}", strict=False)]
+                      if f"{t}/{p.name}" in KNOWN else [])
+         for t in ft.TARGETS for p in ft.crashes(t)]
+
+
+def replay(target: str, data: bytes) -> None:
+    """The long run's checks for one input: the target's properties, and the splice for streams."""
+    ft.CHECKS[target](data)
+    if target in ft.STREAM_TARGETS:
+        ft.check_spliced(target, data)
+
+
+@pytest.mark.parametrize(("target", "path"), CASES)
+def test_saved_failing_input(target: str, path: object) -> None:
+    from pathlib import Path
+
+    assert isinstance(path, Path)
+    replay(target, path.read_bytes())
+
+
+def test_known_bugs_name_saved_inputs() -> None:
+    for key in KNOWN:
+        target, _, name = key.partition("/")
+        assert (ft.CRASHES_DIR / target / name).is_file(), f"{KNOWN_FILE.name} names a missing input {key}"
+
+
+@pytest.mark.xfail(reason="known finding F3 (docs/reliability.md): the samples of a burst that arrives faster "
+                   "than the IMU rate (bytes buffered before the port opened) all get the same time", strict=False)
+@pytest.mark.parametrize("target", ["sdk", "legacy"])
+def test_imu_burst_at_open_gets_increasing_times(target: str) -> None:
+    data = ft.seeds(target)[0]
+    dec = ft.decoder(target)
+    out = dec.feed(data[:1000], 1000.0) + dec.feed(data[1000:], 1000.0 + len(data) / ft.BYTE_RATE[target])
+    out += dec.flush(1001.0)
+    ts = [s.t for s in out]
+    assert all(b > a for a, b in zip(ts, ts[1:], strict=False)), "equal IMU sample times in a burst"
+
+
+def _raw_chunks(path: object) -> list[tuple[float, bytes]]:
+    import gzip
+    import struct
+    from pathlib import Path
+
+    assert isinstance(path, Path)
+    data, out, pos = gzip.decompress(path.read_bytes()), [], 0
+    while pos < len(data):
+        t_ns, n = struct.unpack_from("<qI", data, pos)
+        out.append((t_ns / 1e9, data[pos + 12 : pos + 12 + n]))
+        pos += 12 + n
+    return out
+
+
+@pytest.mark.xfail(reason="known finding F5 (docs/reliability.md): the MotionNode decoder's gap estimate runs "
+                   "away on a CPU-starved stream (missing_samples ~1e22, sample times to -1e63)", strict=False)
+def test_imu_times_follow_the_host_clock_on_a_cpu_starved_stream() -> None:
+    """/raw/imu of the 15 min soak on a loaded machine (2 cores, load ~17), as the daemon read it: every
+    sample time must stay finite, within 5 s of its arrival, and never step back."""
+    import math
+
+    chunks = _raw_chunks(ft.CRASHES_DIR / "soak" / "raw_imu_cpu_starved.bin.gz")
+    dec = ft.decoder("sdk")
+    prev = -math.inf
+    for t, b in chunks:
+        for s in dec.feed(b, t):
+            assert math.isfinite(s.t) and abs(s.t - t) < 5.0, f"sample time {s.t} at arrival {t}"
+            assert s.t >= prev, f"sample time steps back {prev} -> {s.t}"
+            prev = s.t
+    assert dec.counters()["missing_samples"] < 100, dec.counters()
