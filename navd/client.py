@@ -5,19 +5,21 @@
         print(c.latest_state())                    # NavState | None (asks the queryable)
         c.subscribe_state(lambda s: print(s.speed_mps))
 
-The client is a Zenoh *client* session connected to the daemon (or a router);
+The client is a Zenoh *client* session connected to the daemon (or a router); TLS,
+credentials or any other Zenoh option come from a standard Zenoh JSON5 file
+(``config_file=`` or ``ZENOH_CONFIG``) or ``zenoh_options`` (docs/fleet.md);
 ``vehicle="*"`` follows every vehicle.  Callbacks run on a Zenoh thread: hand
 the state to your own loop (``loop.call_soon_threadsafe``) if you use asyncio.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 from collections.abc import Callable
 from types import TracebackType
 from typing import Any
 
+from navd.fleet.zenoh_config import client_layers
 from navd.model.samples import Diagnostics, Event, GnssFix, NavState, WheelSpeed, decode
 
 log = logging.getLogger(__name__)
@@ -32,17 +34,10 @@ KEY_TYPES: dict[str, type] = {
 }
 
 
-def client_config(connect: list[str], extra: dict[str, Any] | None = None) -> Any:
-    import zenoh
-
-    zc = zenoh.Config()
-    zc.insert_json5("mode", '"client"')
-    zc.insert_json5("connect/endpoints", json.dumps(connect))
-    zc.insert_json5("scouting/multicast/enabled", "false")
-    zc.insert_json5("scouting/gossip/enabled", "false")
-    for key, value in (extra or {}).items():
-        zc.insert_json5(key, json.dumps(value))
-    return zc
+def client_config(connect: list[str] | None, extra: dict[str, Any] | None = None,
+                  config_file: str | None = None) -> Any:
+    """Client defaults < Zenoh JSON5 file (``config_file`` or ``ZENOH_CONFIG``) < ``extra`` < ``connect``."""
+    return client_layers(connect, options=extra, config_file=config_file, default_connect=[DEFAULT_ENDPOINT]).build()
 
 
 def vehicle_of(key_expr: str) -> str:
@@ -51,14 +46,15 @@ def vehicle_of(key_expr: str) -> str:
 
 
 class NavClient:
-    def __init__(self, connect: str | list[str] = DEFAULT_ENDPOINT, vehicle: str = "*",
-                 zenoh_options: dict[str, Any] | None = None) -> None:
+    def __init__(self, connect: str | list[str] | None = None, vehicle: str = "*",
+                 zenoh_options: dict[str, Any] | None = None, config_file: str | None = None) -> None:
+        """``connect=None``: the endpoints of the Zenoh file, else ``DEFAULT_ENDPOINT``."""
         import zenoh
 
         zenoh.init_log_from_env_or("error")
         self.vehicle = vehicle
-        eps = [connect] if isinstance(connect, str) else list(connect)
-        self.session = zenoh.open(client_config(eps, zenoh_options))  # ZError if nothing listens
+        eps = [connect] if isinstance(connect, str) else (list(connect) if connect else None)
+        self.session = zenoh.open(client_config(eps, zenoh_options, config_file))  # ZError if nothing listens
         self._subs: list[Any] = []
 
     def _key(self, what: str) -> str:
@@ -133,7 +129,7 @@ class NavClient:
         self.close()
 
 
-def subscribe_state(callback: Callable[[NavState], None], connect: str = DEFAULT_ENDPOINT,
+def subscribe_state(callback: Callable[[NavState], None], connect: str | None = None,
                     vehicle: str = "*") -> NavClient:
     """Follow NavState; returns the client (close it when done)."""
     c = NavClient(connect, vehicle)
@@ -141,7 +137,7 @@ def subscribe_state(callback: Callable[[NavState], None], connect: str = DEFAULT
     return c
 
 
-def latest_state(connect: str = DEFAULT_ENDPOINT, vehicle: str = "*", timeout_s: float = 2.0) -> NavState | None:
+def latest_state(connect: str | None = None, vehicle: str = "*", timeout_s: float = 2.0) -> NavState | None:
     """One-shot: the latest NavState from the queryable (None if no daemon answers)."""
     with NavClient(connect, vehicle) as c:
         return c.latest_state(timeout_s)

@@ -477,6 +477,8 @@ def from_dict(data: dict[str, Any]) -> Config:
         if not isinstance(data["zenoh"], dict):
             raise ConfigError("[zenoh] must be a table")
         kwargs["zenoh"] = dict(data["zenoh"])
+        if not isinstance(kwargs["zenoh"].get("config_file", ""), str):
+            raise ConfigError("[zenoh] config_file: expected a path to a Zenoh JSON5 file (string)")
     return Config(**kwargs)
 
 
@@ -540,7 +542,10 @@ def render_default() -> str:
     lines += [
         "# Passed to Zenoh unchanged as JSON5 (any Zenoh option), merged over navd's defaults",
         "# (peer mode, listening on [publisher] listen, multicast and gossip scouting off).",
+        "# config_file: a standard Zenoh JSON5 file merged between navd's defaults and this",
+        "# table (default: the file named by $ZENOH_CONFIG); see docs/fleet.md.",
         "[zenoh]",
+        '# config_file = "/etc/navd/zenoh.json5"',
         "",
     ]
     return "\n".join(lines)

@@ -31,6 +31,8 @@ COMMAND_MODULES = [
     "navd.cli.replay_cmd",
     "navd.cli.demo_cmd",
     "navd.cli.watch_cmd",
+    "navd.cli.router_cmd",
+    "navd.cli.fleet_sim_cmd",
     "navd.cli.allan_cmd",
     "navd.cli.stats_cmd",
     "navd.cli.calibrate_cmd",

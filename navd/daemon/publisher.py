@@ -9,9 +9,9 @@ diagnostics; the liveliness token ``navd/<vehicle>/alive`` exists while the
 daemon runs (it vanishes when the session closes or the process dies).
 
 Defaults: peer mode listening on ``[publisher] listen`` (loopback), multicast
-and gossip scouting off, timestamping on; the ``[zenoh]`` table is merged
-over them leaf by leaf with ``Config.insert_json5`` (any Zenoh option, checked
-by Zenoh, errors name the key).
+and gossip scouting off, timestamping on; a standard Zenoh JSON5 file
+(``[zenoh] config_file`` or ``ZENOH_CONFIG``) and then the ``[zenoh]`` table are
+merged over them leaf by leaf (:mod:`navd.fleet.zenoh_config`, docs/fleet.md).
 
 Threads: ``put`` is called from the loop thread (it does not block: the
 publishers use ``CongestionControl.DROP``).  Query callbacks run on Zenoh's
@@ -21,11 +21,11 @@ atomically (one reference assignment), so no lock is needed.
 
 from __future__ import annotations
 
-import json
 import logging
 from typing import Any
 
 from navd.config import Config, ConfigError
+from navd.fleet.zenoh_config import daemon_layers, describe
 from navd.model import topics
 from navd.model.schema import encode, schema_name
 
@@ -37,49 +37,13 @@ KEYS = ("state", "imu", "gnss", "odometry", "events", "diagnostics")
 TOPIC_KEYS = topics.ZENOH_KEYS
 
 
-def _flatten(prefix: str, value: Any, out: list[tuple[str, Any]]) -> None:
-    if isinstance(value, dict) and value:
-        for k, v in value.items():
-            _flatten(f"{prefix}/{k}" if prefix else str(k), v, out)
-    elif prefix:
-        out.append((prefix, value))
-
-
 def zenoh_config(config: Config, *, mode: str | None = None, connect: list[str] | None = None) -> Any:
-    """navd's Zenoh defaults with the ``[zenoh]`` table merged over them.
+    """navd's Zenoh defaults < ``[zenoh] config_file`` or ``ZENOH_CONFIG`` < the ``[zenoh]`` table (navd.fleet.zenoh_config).
 
     Raises:
-        ConfigError: a ``[zenoh]`` key or value that Zenoh rejects (named).
+        ConfigError: a file, key or value that Zenoh rejects (named).
     """
-    import zenoh
-
-    pub = config.publisher
-    zc = zenoh.Config()
-    defaults: list[tuple[str, Any]] = [
-        ("mode", mode or "peer"),
-        ("scouting/multicast/enabled", False),
-        ("scouting/gossip/enabled", False),
-        ("timestamping/enabled", True),
-    ]
-    if (mode or "peer") != "client":
-        defaults.append(("listen/endpoints", list(pub.listen)))
-    eps = list(connect) if connect is not None else list(pub.connect)
-    defaults.append(("connect/endpoints", eps))
-    if eps:
-        # reconnect quickly after a router restart (measured 0.35 s, ecosystem-notes)
-        defaults.append(("connect/timeout_ms", -1))
-        defaults.append(("connect/retry/period_init_ms", 100))
-        defaults.append(("connect/retry/period_max_ms", 1000))
-    for key, value in defaults:
-        zc.insert_json5(key, json.dumps(value))
-    user: list[tuple[str, Any]] = []
-    _flatten("", config.zenoh, user)
-    for key, value in user:
-        try:
-            zc.insert_json5(key, json.dumps(value))
-        except Exception as e:  # zenoh.ZError: unknown key, bad variant, ...
-            raise ConfigError(f"[zenoh] {key.replace('/', '.')}: {e}") from None
-    return zc
+    return daemon_layers(config, mode=mode, connect=connect).build()
 
 
 class Publisher:
@@ -108,11 +72,13 @@ class Publisher:
         import zenoh
 
         zenoh.init_log_from_env_or("error")
-        zc = zenoh_config(self.config)
+        layers = daemon_layers(self.config)
+        zc = layers.build()
+        log.info("%s", describe(layers))
         try:
             self.session = zenoh.open(zc)
         except Exception as e:
-            raise ConfigError(f"[publisher] cannot open Zenoh session (listen {self.config.publisher.listen}): {e}") from None
+            raise ConfigError(f"[publisher] cannot open Zenoh session ({describe(layers)}): {e}") from None
         try:
             for k in KEYS:
                 self._pubs[k] = self.session.declare_publisher(
