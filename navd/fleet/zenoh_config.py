@@ -267,7 +267,7 @@ def router_layers(listen: Sequence[str] | None = None, connect: Sequence[str] | 
 def describe(layers: Layers) -> str:
     """One log line: the mode, the endpoints and which layers contributed."""
     m = {k: v for k, (v, _) in layers.merged().items()}
-    listen = m.get("listen/endpoints", _subtree(m, "listen/endpoints"))
-    connect = m.get("connect/endpoints", _subtree(m, "connect/endpoints"))
+    listen = m.get("listen/endpoints", _subtree(m, "listen/endpoints") or [])
+    connect = m.get("connect/endpoints", _subtree(m, "connect/endpoints") or [])
     return (f"zenoh {m.get('mode', 'peer')} listen={listen} connect={connect} "
             f"from {' < '.join(layers.sources)}")

@@ -1,0 +1,206 @@
+"""Fleet load on loopback: `navd router`, N simulated cars (`navd fleet-sim`) and one fleet subscriber.
+
+    python bench/fleet_load.py                       # 50 cars x 50 Hz for 60 s, plain TCP then mutual TLS
+    python bench/fleet_load.py --vehicles 10 --duration 10 --no-tls
+
+Three processes: the router (navd router --stats reports its CPU time and peak RSS; RSS is
+also sampled from /proc while it runs), the simulator, and this script as the fleet
+subscriber (a Zenoh client of the router on ``navd/*/state``).  Every state carries
+``<seq>,<send ns>`` as attachment: lost = sent - received (sent from the simulator's own
+count), latency = receive time - send time (same host clock), car to subscriber through
+the router.  The machine's load average is printed beside the figures: the box is shared.
+Certificates for the TLS run are made in a temporary directory (navd.fleet.certs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def rss_mib(pid: int) -> float:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return 0.0
+
+
+def cpu_s(pid: int) -> float:
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except OSError:
+        return 0.0
+
+
+class Subscriber:
+    def __init__(self, conf: zenoh.Config) -> None:
+        self.lock = threading.Lock()
+        self.received = 0
+        self.lat_ms: list[float] = []
+        self.per_car: dict[str, int] = {}
+        self.session = zenoh.open(conf)
+        self.sub = self.session.declare_subscriber("navd/*/state", self.on_sample)
+
+    def on_sample(self, s: zenoh.Sample) -> None:
+        now = time.time_ns()
+        att = s.attachment.to_bytes() if s.attachment is not None else b""
+        key = str(s.key_expr)
+        with self.lock:
+            self.received += 1
+            self.per_car[key] = self.per_car.get(key, 0) + 1
+            if att:
+                self.lat_ms.append((now - int(att.split(b",")[1])) / 1e6)
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.session.close()
+
+
+def pct(xs: list[float], q: float) -> float:
+    xs = sorted(xs)
+    return xs[min(len(xs) - 1, int(q * len(xs)))] if xs else float("nan")
+
+
+def write_json(path: Path, doc: dict[str, Any]) -> str:
+    path.write_text(json.dumps(doc, indent=1))  # JSON is JSON5
+    return str(path)
+
+
+def run_once(args: argparse.Namespace, tls: bool, tmp: Path) -> dict[str, Any]:
+    port = free_port()
+    scheme = "tls" if tls else "tcp"
+    ep = f"{scheme}/127.0.0.1:{port}"
+    router_conf: dict[str, Any] = {"mode": "router", "listen": {"endpoints": [ep]}}
+    car_conf: dict[str, Any] = {"mode": "client", "connect": {"endpoints": [ep]}}
+    if tls:
+        from navd.fleet.certs import issue, make_ca, tls_connect, tls_listen
+
+        ca = make_ca(tmp / "pki")
+        router_conf["transport"] = {"link": {"tls": tls_listen(ca, issue(ca, tmp / "pki", "router"))}}
+        car_conf["transport"] = {"link": {"tls": tls_connect(ca, issue(ca, tmp / "pki", "fleet-car"))}}
+    rfile = write_json(tmp / f"router-{scheme}.json5", router_conf)
+    cfile = write_json(tmp / f"car-{scheme}.json5", car_conf)
+    env = {**os.environ, "RUST_LOG": "error"}
+    env.pop("ZENOH_CONFIG", None)
+    router = subprocess.Popen([sys.executable, "-m", "navd", "router", "--config", rfile, "--stats",
+                               "--duration", str(args.duration + 30)], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True, env=env)
+    sim = None
+    sub = None
+    try:
+        assert router.stderr is not None
+        head = ""
+        while "ready" not in head:
+            line = router.stderr.readline()
+            if not line:
+                raise SystemExit(f"router did not start: {head}")
+            head += line
+        threading.Thread(target=router.stderr.read, daemon=True).start()  # drain join/leave logs
+        sub = Subscriber(zenoh.Config.from_file(cfile))
+        time.sleep(0.5)
+        cpu0, load0 = cpu_s(router.pid), os.getloadavg()
+        sim = subprocess.Popen([sys.executable, "-m", "navd", "fleet-sim", "--vehicles", str(args.vehicles),
+                                "--rate", str(args.rate), "--duration", str(args.duration), "--zenoh-config", cfile],
+                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env)
+        rss: list[float] = []
+        t_run = time.monotonic()
+        while sim.poll() is None and time.monotonic() - t_run < args.duration + 120:
+            rss.append(rss_mib(router.pid))
+            time.sleep(1.0)
+        out, _ = sim.communicate(timeout=60)
+        sim_stats = json.loads(out.strip().splitlines()[-1])
+        time.sleep(1.0)  # in-flight samples
+        cpu_router = cpu_s(router.pid) - cpu0
+        load1 = os.getloadavg()
+        with sub.lock:
+            received, lat = sub.received, list(sub.lat_ms)
+            cars_seen = len(sub.per_car)
+    finally:
+        if sub is not None:
+            sub.close()
+        if sim is not None and sim.poll() is None:
+            sim.kill()
+        router.terminate()
+        try:
+            rout, _ = router.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            router.kill()
+            rout = ""
+    rstats = json.loads(rout.strip().splitlines()[-1]) if rout.strip() else {}
+    sent = int(sim_stats["sent"])
+    wall = float(sim_stats["wall_s"])
+    return {
+        "transport": "mutual TLS" if tls else "TCP",
+        "vehicles": args.vehicles, "rate_hz": args.rate, "duration_s": wall,
+        "sent": sent, "received": received, "cars_seen": cars_seen,
+        "lost_pct": round(100.0 * (sent - received) / max(1, sent), 4),
+        "latency_ms": {"p50": round(pct(lat, 0.50), 3), "p90": round(pct(lat, 0.90), 3),
+                       "p99": round(pct(lat, 0.99), 3), "max": round(max(lat, default=float("nan")), 3)},
+        "sim_achieved_hz_per_car": sim_stats["achieved_hz_per_car"],
+        "sim_tick_lag_p99_ms": sim_stats["tick_lag_p99_ms"],
+        "router_cpu_pct_of_one_core": round(100.0 * cpu_router / max(wall, 1e-9), 1),
+        "router_rss_mib": {"mean": round(sum(rss) / max(1, len(rss)), 1), "max": round(max(rss, default=0.0), 1),
+                           "peak_maxrss": round(float(rstats.get("max_rss_mib", 0.0)), 1)},
+        "router_cars": rstats.get("cars"),
+        "loadavg_before_after": [round(load0[0], 2), round(load1[0], 2)],
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--vehicles", type=int, default=50)
+    ap.add_argument("--rate", type=float, default=50.0)
+    ap.add_argument("--duration", type=float, default=60.0)
+    ap.add_argument("--no-tls", action="store_true", help="only the plain TCP run")
+    ap.add_argument("--json", action="store_true", help="print the figures as one JSON document")
+    args = ap.parse_args()
+    zenoh.init_log_from_env_or("error")
+    results = []
+    with tempfile.TemporaryDirectory(prefix="navd-fleet-bench-") as tmp:
+        for tls in (False,) if args.no_tls else (False, True):
+            results.append(run_once(args, tls, Path(tmp)))
+    if args.json:
+        print(json.dumps(results, indent=2))
+        return 0
+    print(f"fleet load: {args.vehicles} cars x {args.rate:g} Hz for {args.duration:g} s on loopback "
+          f"({os.cpu_count()} CPUs)")
+    for r in results:
+        lat = r["latency_ms"]
+        print(f"  {r['transport']:<10} sent {r['sent']} received {r['received']} lost {r['lost_pct']:.4f} %  "
+              f"latency p50 {lat['p50']:.2f} p90 {lat['p90']:.2f} p99 {lat['p99']:.2f} max {lat['max']:.1f} ms  "
+              f"router CPU {r['router_cpu_pct_of_one_core']:.1f} % of a core, RSS {r['router_rss_mib']['max']:.0f} MiB "
+              f"(cars {r['router_cars']})  sim {r['sim_achieved_hz_per_car']} Hz/car  "
+              f"load {r['loadavg_before_after'][0]} -> {r['loadavg_before_after'][1]}")
+    if len(results) == 2:
+        a, b = results
+        print(f"  TLS overhead: router CPU {b['router_cpu_pct_of_one_core'] - a['router_cpu_pct_of_one_core']:+.1f} "
+              f"points, p99 latency {b['latency_ms']['p99'] - a['latency_ms']['p99']:+.2f} ms, "
+              f"RSS {b['router_rss_mib']['max'] - a['router_rss_mib']['max']:+.0f} MiB")
+    ok = all(r["lost_pct"] <= 0.1 and r["latency_ms"]["p99"] <= 20.0 for r in results)
+    print("  targets (loss <= 0.1 %, p99 <= 20 ms):", "met" if ok else "NOT met")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
