@@ -11,7 +11,7 @@ Rules (``default_permission: "deny"``, checked by the router on its links):
 
 * car ``<id>``: may put/delete, declare queryables, reply and hold liveliness tokens on
   ``navd/<id>/**`` only (ingress); it may also receive queries on its own keys (egress);
-* viewer: may subscribe, query and follow liveliness on ``navd/**`` (ingress) and
+* viewer: may subscribe, query and follow liveliness on ``navd/**`` and ``navd/@fleet`` (ingress) and
   receives samples, replies and tokens (egress), but may not put;
 * everybody receives what they are allowed to ask for (egress of samples and replies).
 """
@@ -29,6 +29,7 @@ VIEW_IN = ["declare_subscriber", "query", "declare_liveliness_subscriber", "live
 DELIVER = ["put", "delete", "reply", "query", "liveliness_token", "declare_subscriber", "declare_queryable",
            "declare_liveliness_subscriber", "liveliness_query"]
 IDENTITIES = ("usernames", "cert_common_names")
+READ_KEYS = ["navd/**", "navd/@fleet"]  # "@" chunks match no wildcard: the router's summary is named
 
 
 def fleet_acl(cars: Sequence[str], viewers: Sequence[str] = (), *, by: str = "usernames") -> dict[str, Any]:
@@ -36,8 +37,8 @@ def fleet_acl(cars: Sequence[str], viewers: Sequence[str] = (), *, by: str = "us
     if by not in IDENTITIES:
         raise ValueError(f"by: one of {', '.join(IDENTITIES)}")
     rules: list[dict[str, Any]] = [
-        {"id": "deliver", "messages": DELIVER, "flows": ["egress"], "permission": "allow", "key_exprs": ["navd/**"]},
-        {"id": "view", "messages": VIEW_IN, "flows": ["ingress"], "permission": "allow", "key_exprs": ["navd/**"]},
+        {"id": "deliver", "messages": DELIVER, "flows": ["egress"], "permission": "allow", "key_exprs": READ_KEYS},
+        {"id": "view", "messages": VIEW_IN, "flows": ["ingress"], "permission": "allow", "key_exprs": READ_KEYS},
     ]
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
