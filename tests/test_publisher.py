@@ -172,12 +172,13 @@ def test_navd_watch_shows_vehicles_and_fails_clearly_without_daemon() -> None:
         for p in pubs:
             p.close()
     assert out.returncode == 0, out.stderr
-    doc = json.loads(out.stdout)
+    lines = [json.loads(line) for line in out.stdout.splitlines()]  # --json: a line per update, then a summary
+    doc = lines[-1]["vehicles"]
     assert set(doc) == {"car-a", "car-b"}
     for v in doc.values():
         assert v["state"]["mode"] == "navigating" and 35.0 < v["state_rate_hz"] < 65.0
         assert v["diagnostics"]["devices"]["imu"]["state"] == "ok"
-    assert "car-a" in out.stderr and "imu=ok" in out.stderr
+    assert {u["vehicle"] for u in lines if u["type"] == "state"} == {"car-a", "car-b"}
     bad = subprocess.run([sys.executable, "-m", "navd", "watch", "--connect", f"tcp/127.0.0.1:{free_port()}",
                           "--duration", "1"], capture_output=True, text=True, timeout=30)
     assert bad.returncode == 2 and "cannot connect" in bad.stderr
