@@ -97,3 +97,13 @@ def test_navd_run_with_zenoh_config_env_is_a_client_of_the_router(tmp_path: Path
     assert joined, err
     assert diag and left
     assert f"zenoh client listen=[] connect=['{ep}'] from navd defaults < file {zfile}" in err
+
+
+def test_every_documented_zenoh_file_is_valid() -> None:
+    import zenoh
+
+    files = sorted((Path(__file__).resolve().parents[1] / "docs" / "fleet").glob("*.json5"))
+    assert len(files) >= 6
+    for f in files:
+        zenoh.Config.from_file(str(f))  # raises on an unknown key or a bad value
+        assert daemon_layers(from_dict({"zenoh": {"config_file": str(f)}})).merged()
