@@ -28,6 +28,8 @@ from typing import Any
 
 import zenoh
 
+from navd.fleet.zenoh_config import parse_assignments
+
 
 def free_port() -> int:
     with socket.socket() as s:
@@ -99,6 +101,13 @@ def run_once(args: argparse.Namespace, tls: bool, tmp: Path) -> dict[str, Any]:
         ca = make_ca(tmp / "pki")
         router_conf["transport"] = {"link": {"tls": tls_listen(ca, issue(ca, tmp / "pki", "router"))}}
         car_conf["transport"] = {"link": {"tls": tls_connect(ca, issue(ca, tmp / "pki", "fleet-car"))}}
+    for key, value in parse_assignments(args.zenoh):
+        for conf in (router_conf, car_conf):
+            node = conf
+            *path, leaf = key.split("/")
+            for part in path:
+                node = node.setdefault(part, {})
+            node[leaf] = value
     rfile = write_json(tmp / f"router-{scheme}.json5", router_conf)
     cfile = write_json(tmp / f"car-{scheme}.json5", car_conf)
     env = {**os.environ, "RUST_LOG": "error"}
@@ -174,6 +183,8 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--no-tls", action="store_true", help="only the plain TCP run")
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON document")
+    ap.add_argument("--zenoh", action="append", default=[], metavar="KEY=VALUE",
+                    help="a Zenoh option for the router, the cars and the subscriber (e.g. a queue size)")
     args = ap.parse_args()
     zenoh.init_log_from_env_or("error")
     results = []

@@ -84,7 +84,7 @@ def test_fleet_sim_cars_reach_the_router_without_loss_and_leave() -> None:
         router.close()
     assert sorted(joined) == ["t-000", "t-001", "t-002"]
     latest = dict(router.cache.latest("state"))
-    st = decode(NavState, latest["t-001"].payload)
+    st = decode(NavState, latest["t-001"].data)
     assert st.filter == "fleet-sim" and 39.0 < st.lat_deg < 41.0  # type: ignore[operator]
     # each car starts at its own offset into the drive
-    assert len({decode(NavState, m.payload).t for m in latest.values()}) == 3
+    assert len({decode(NavState, m.data).t for m in latest.values()}) == 3

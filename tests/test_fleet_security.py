@@ -102,7 +102,7 @@ def test_acl_car_publishes_only_its_own_keys_and_a_viewer_only_reads(tmp_path: P
         replies = list(viewer.get(SUMMARY_KEY, timeout=3.0))
         doc = json.loads(replies[0].ok.payload.to_bytes())
         assert doc["cars"]["car-1"]["counts"]["state"] == 2 and sorted(doc["cars"]) == ["car-1"]
-        assert dict(router.cache.latest("state"))["car-1"].payload == encode(state(3.0))
+        assert dict(router.cache.latest("state"))["car-1"].data == encode(state(3.0))
         token.undeclare()
     finally:
         for s in sessions:

@@ -95,12 +95,12 @@ class FleetRouter:
         return str(self.session.info.zid()) if self.session is not None else ""
 
     def _make_sample_cb(self, kind: str) -> Callable[[Any], None]:
-        def on_sample(s: Any) -> None:  # Zenoh thread
+        cache, clock = self.cache, self.clock
+
+        def on_sample(s: Any) -> None:  # Zenoh thread, once per message of every car: keep it short
             vehicle = vehicle_of(str(s.key_expr))
-            if vehicle is None:
-                return
-            self.cache.on_message(vehicle, kind, Stored(s.payload.to_bytes(), str(s.encoding), s.timestamp,
-                                                        self.clock()))
+            if vehicle is not None:
+                cache.on_message(vehicle, kind, Stored(s.payload, s.encoding, s.timestamp, clock()))
 
         return on_sample
 
@@ -129,7 +129,8 @@ class FleetRouter:
                     continue
                 meta = {"source": ROUTER_META, **self.cache.meta(vehicle, now)}
                 try:
-                    q.reply(key, msg.payload, encoding=zenoh.Encoding(msg.encoding),
+                    enc = msg.encoding if isinstance(msg.encoding, zenoh.Encoding) else zenoh.Encoding(msg.encoding)
+                    q.reply(key, msg.payload, encoding=enc,
                             attachment=json.dumps(meta).encode(), timestamp=msg.timestamp)
                 except Exception as e:  # the querier went away
                     log.debug("reply %s: %s", key, e)

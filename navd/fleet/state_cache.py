@@ -2,8 +2,8 @@
 
 Pure bookkeeping with an injected wall clock (``now`` in Unix seconds is passed in), so
 "a car that stopped 30 s ago" is tested without sleeping.  Payloads are kept as the
-bytes the car published (JSON identical to MCAP) with their Zenoh encoding string and
-timestamp; the router never re-encodes a car's message.
+car published them (JSON identical to MCAP) with their Zenoh encoding and timestamp;
+the router never re-encodes a car's message.
 
 Presence: a car is ``online`` while its liveliness token ``navd/<vehicle>/alive`` exists.
 A car seen only through its messages (no token ever seen) counts as online while its
@@ -23,14 +23,22 @@ from typing import Any
 KINDS = ("state", "diagnostics", "events")
 
 
-@dataclass
+@dataclass(slots=True)
 class Stored:
-    """One message as received: payload bytes, encoding (e.g. ``application/json;navd.NavState``), Zenoh timestamp."""
+    """One message as received: payload, encoding (e.g. ``application/json;navd.NavState``), Zenoh timestamp.
 
-    payload: bytes
-    encoding: str
+    ``payload`` and ``encoding`` are kept as given (``bytes``/``str``, or Zenoh's ``ZBytes``/
+    ``Encoding`` straight from the sample: no copy on the router's hot path); :attr:`data` is bytes.
+    """
+
+    payload: Any
+    encoding: Any
     timestamp: Any = None
     received_unix_s: float = 0.0
+
+    @property
+    def data(self) -> bytes:
+        return self.payload if isinstance(self.payload, bytes) else bytes(self.payload.to_bytes())
 
 
 @dataclass

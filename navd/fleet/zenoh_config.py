@@ -141,6 +141,13 @@ def insert_all(zc: Any, pairs: Mapping[str, Any], source: Mapping[str, str] | No
             raise ConfigError(f"{where(source.get(key, '') if source else '', key)}: {first}") from None
 
 
+# A router forwarding "drop" traffic waits up to 20 ms (Zenoh's default: 1 ms) for room in a full
+# link queue before dropping: on a CPU-starved host (bench/fleet_load.py at load 10 on 2 cores)
+# the 1 ms default lost 0.25-2 % of the states, 20 ms lost none.  Cars keep Zenoh's default, so a
+# put from the daemon's loop never blocks longer than 1 ms.
+ROUTER_TUNING: list[tuple[str, Any]] = [("transport/link/tx/queue/congestion_control/drop/wait_before_drop", 20000)]
+
+
 def parse_assignments(items: Iterable[str]) -> list[tuple[str, Any]]:
     """``--zenoh KEY=VALUE`` flags: VALUE is JSON (``true``, ``5``, ``["tls/h:7447"]``) or a bare string.
 
@@ -260,7 +267,7 @@ def router_layers(listen: Sequence[str] | None = None, connect: Sequence[str] | 
                   config_file: str | None = None, assignments: Iterable[str] = (),
                   default_listen: Sequence[str] = ("tcp/127.0.0.1:7447",)) -> Layers:
     """``navd router``: router mode listening on loopback unless the file or ``--listen`` says otherwise."""
-    defaults = base_defaults("router") + [("listen/endpoints", list(default_listen))]
+    defaults = base_defaults("router") + [("listen/endpoints", list(default_listen))] + ROUTER_TUNING
     return Layers("router", defaults, chosen_file(config_file), [], endpoint_flags(listen, connect, None, assignments))
 
 
