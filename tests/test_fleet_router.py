@@ -13,7 +13,7 @@ from navd.daemon.publisher import Publisher
 from navd.fleet.router import SUMMARY_KEY, FleetRouter, attachment_meta
 from navd.fleet.sim import FleetSim, drive_states
 from navd.fleet.zenoh_config import client_layers, router_layers
-from navd.model.samples import NavState, decode
+from navd.model.samples import Event, NavState, decode
 
 
 def car(vehicle: str, ep: str) -> Publisher:
@@ -34,7 +34,8 @@ def test_query_returns_one_reply_per_car_including_one_offline_for_30_s() -> Non
         assert wait_for(lambda: router.cache.summary(now[0])["online"] == 3)
         for i, c in enumerate(cars):
             c.put("state", state(10.0 + i, speed=float(i)))
-        assert wait_for(lambda: len(router.cache.latest("state")) == 3)
+        cars[2].put("events", Event(t=12.0, kind="gnss.lost", detail="garage"))
+        assert wait_for(lambda: len(router.cache.latest("state")) == 3 and router.cache.events("car-c"))
         cars[2].close()  # car-c stops: its liveliness token goes with its session
         assert wait_for(lambda: router.cache.summary(now[0])["online"] == 2)
         now[0] += 30.0
@@ -59,6 +60,7 @@ def test_query_returns_one_reply_per_car_including_one_offline_for_30_s() -> Non
     assert len(single) == 1 and attachment_meta(single[0].attachment)["online"] is False  # type: ignore[index]
     assert summary["online"] == 2 and summary["joins"] == 3 and summary["leaves"] == 1
     assert summary["cars"]["car-c"]["last_seen_unix_s"] == 1_000_000.0
+    assert summary["events"]["car-c"][0]["kind"] == "gnss.lost"
 
 
 def test_fleet_sim_cars_reach_the_router_without_loss_and_leave() -> None:
@@ -88,3 +90,19 @@ def test_fleet_sim_cars_reach_the_router_without_loss_and_leave() -> None:
     assert st.filter == "fleet-sim" and 39.0 < st.lat_deg < 41.0  # type: ignore[operator]
     # each car starts at its own offset into the drive
     assert len({decode(NavState, m.data).t for m in latest.values()}) == 3
+
+
+def test_a_peer_car_with_publisher_connect_reaches_the_router() -> None:
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    router = FleetRouter(router_layers([ep]))
+    router.open()
+    peer = Publisher(from_dict({"vehicle": {"id": "peer-car"},
+                                "publisher": {"listen": [f"tcp/127.0.0.1:{free_port()}"], "connect": [ep]}}))
+    try:
+        peer.open()  # peer mode (navd's default), connecting to the router and still listening locally
+        assert wait_for(lambda: "peer-car" in router.cache.vehicles())
+        peer.put("state", state(5.0))
+        assert wait_for(lambda: router.cache.latest("state"))
+    finally:
+        peer.close()
+        router.close()

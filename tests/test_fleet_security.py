@@ -6,6 +6,8 @@ Certificates are made per test in tmp_path (navd.fleet.certs, the cryptography p
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +39,7 @@ def test_tls_car_reaches_the_router_and_a_car_from_another_ca_is_refused(tmp_pat
     ep = f"tls/127.0.0.1:{free_port()}"
     router = FleetRouter(router_layers([ep], assignments=[
         "transport/link/tls=" + json.dumps(tls_listen(ca, issue(ca, tmp_path, "router"))),
-        "access_control=" + json.dumps(fleet_acl(["car-1"], by="cert_common_names"))]))
+        "access_control=" + json.dumps(fleet_acl(["car-1"], ["viewer"], by="cert_common_names"))]))
     router.open()
     good = tls_car("car-1", ep, tls_connect(ca, issue(ca, tmp_path, "car-1")))
     # trusts the router's CA, but its own certificate comes from another CA
@@ -53,6 +55,14 @@ def test_tls_car_reaches_the_router_and_a_car_from_another_ca_is_refused(tmp_pat
         good.session.put("navd/car-1/diagnostics", b"{}")  # marker: same link, same priority
         assert wait_for(lambda: router.cache.latest("diagnostics"))
         assert [v for v, _ in router.cache.latest("diagnostics")] == ["car-1"]
+        # navd watch passes TLS through a standard Zenoh file: a viewer with its own certificate
+        vfile = tmp_path / "viewer.json5"
+        vfile.write_text(json.dumps({"mode": "client", "connect": {"endpoints": [ep]},
+                                     "transport": {"link": {"tls": tls_connect(ca, issue(ca, tmp_path, "viewer"))}}}))
+        out = subprocess.run([sys.executable, "-m", "navd", "watch", "--zenoh-config", str(vfile), "--duration", "1",
+                              "--json"], capture_output=True, text=True, timeout=30)
+        assert out.returncode == 0, out.stderr
+        assert json.loads(out.stdout.splitlines()[-1])["vehicles"]["car-1"]["state"]["t"] == 1.0
         with pytest.raises(ConfigError, match="cannot open Zenoh session"):
             evil.open()
         with pytest.raises(ConfigError, match="cannot open Zenoh session"):

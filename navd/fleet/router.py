@@ -11,7 +11,7 @@ access control, see docs/fleet.md), the router's own session
   seen, online or not: the payload is the car's own message (JSON identical to MCAP,
   same encoding and Zenoh timestamp) and the attachment is the router's JSON about
   the car: ``{"vehicle", "online", "last_seen_unix_s", "age_s", "joined_unix_s", ...}``;
-* answers ``navd/@fleet`` with every car's presence and counters (``@`` chunks match
+* answers ``navd/@fleet`` with every car's presence, counters and last 5 events (``@`` chunks match
   no wildcard, so ``navd/**`` never reaches it by accident).
 
 A live car also answers its own ``navd/<vehicle>/state`` queryable; Zenoh's default
@@ -137,12 +137,25 @@ class FleetRouter:
 
         return on_query
 
+    def _recent_events(self, n: int) -> dict[str, list[Any]]:
+        out: dict[str, list[Any]] = {}
+        for v in self.cache.vehicles():
+            evs = []
+            for e in self.cache.events(v)[-n:]:
+                try:
+                    evs.append(json.loads(e.data))
+                except ValueError:  # a foreign payload: skip it
+                    continue
+            if evs:
+                out[v] = evs
+        return out
+
     def _on_summary(self, q: Any) -> None:  # Zenoh thread
         import zenoh
 
         self.queries += 1
         doc = {"router": {"zid": self.zid(), "queries": self.queries, **process_usage()},
-               **self.cache.summary(self.clock())}
+               **self.cache.summary(self.clock()), "events": self._recent_events(5)}
         try:
             q.reply(SUMMARY_KEY, json.dumps(doc).encode(), encoding=zenoh.Encoding.APPLICATION_JSON)
         except Exception as e:
