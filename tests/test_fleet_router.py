@@ -106,3 +106,19 @@ def test_a_peer_car_with_publisher_connect_reaches_the_router() -> None:
     finally:
         peer.close()
         router.close()
+
+
+def test_cache_presence_without_tokens_uses_the_stale_timeout() -> None:
+    from navd.fleet.state_cache import FleetCache, Stored, vehicle_of
+
+    cache = FleetCache(stale_after_s=5.0, keep_events=2)
+    cache.on_message("foreign", "state", Stored(b"{}", "application/json", None, 100.0))
+    assert cache.meta("foreign", 104.0)["online"] is True
+    assert cache.meta("foreign", 106.0)["online"] is False  # silent for longer than stale_after_s
+    assert cache.on_alive("car", True, 100.0) and not cache.on_alive("car", True, 101.0)  # a change only once
+    assert cache.meta("car", 1000.0)["online"] is True  # a token counts, however old the last message
+    for i in range(3):
+        cache.on_message("car", "events", Stored(str(i).encode(), "application/json", None, 100.0 + i))
+    assert [e.data for e in cache.events("car")] == [b"1", b"2"]
+    assert [vehicle_of(k) for k in ("navd/a/state", "navd/a/b/state", "other/a/state", "navd//state")] == [
+        "a", None, None, None]
