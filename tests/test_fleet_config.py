@@ -36,7 +36,7 @@ def test_layers_order_and_only_the_keys_a_file_sets(tmp_path: Path, monkeypatch:
     assert m["transport/link/tx/lease"] == (4000, "[zenoh]")  # the table wins over the file
     assert m["scouting/multicast/enabled"] == (False, "navd defaults")  # the file is silent: navd's default stays
     assert "listen/endpoints" not in m  # a client does not listen
-    assert "connect/timeout_ms" not in m  # and fails fast (no blocking open)
+    assert not [k for k in m if k.startswith(("connect/timeout_ms", "connect/retry", "connect/exit"))]  # fails fast
     # [zenoh] config_file wins over ZENOH_CONFIG; the flags win over everything
     other = tmp_path / "peer.json5"
     other.write_text('{mode: "peer"}')

@@ -194,8 +194,9 @@ class Layers:
             raise ConfigError(f"{where(src, 'mode')}: {mode!r} is not one of {', '.join(MODES)}")
         if mode == "client":
             # a client does not listen, and must fail fast when no router answers (else open() blocks)
-            for key in ["listen/endpoints", *(k for k, _ in _RECONNECT)]:
-                if out.get(key, (None, ""))[1] == "navd defaults":
+            drop = ["listen/endpoints", *(k for k, _ in _RECONNECT)]
+            for key in [k for k, (_, src) in out.items() if src == "navd defaults"]:
+                if any(key == d or key.startswith(d + "/") for d in drop):
                     del out[key]
         self.sources = [n for n in ("navd defaults", f"file {self.file}", "[zenoh]", "command line")
                         if any(src == n for _, src in out.values())]
