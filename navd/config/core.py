@@ -119,6 +119,8 @@ def from_dict(data: dict[str, Any]) -> Config:
         if not isinstance(data["zenoh"], dict):
             raise ConfigError("[zenoh] must be a table")
         kwargs["zenoh"] = dict(data["zenoh"])
+        if not isinstance(kwargs["zenoh"].get("config_file", ""), str):
+            raise ConfigError("[zenoh] config_file: expected a path to a Zenoh JSON5 file (string)")
     return Config(**kwargs)
 
 

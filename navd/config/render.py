@@ -48,7 +48,10 @@ def render_default() -> str:
     lines += [
         "# Passed to Zenoh unchanged as JSON5 (any Zenoh option), merged over navd's defaults",
         "# (peer mode, listening on [publisher] listen, multicast and gossip scouting off).",
+        "# config_file: a standard Zenoh JSON5 file merged between navd's defaults and this",
+        "# table (default: the file named by $ZENOH_CONFIG); see docs/fleet.md.",
         "[zenoh]",
+        '# config_file = "/etc/navd/zenoh.json5"',
         "",
     ]
     return "\n".join(lines)
