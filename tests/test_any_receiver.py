@@ -26,7 +26,7 @@ from navd.estimation.geo import LocalFrame
 from navd.estimation.measurements import check_fix, to_measurement
 from navd.importers.csv_dataset import import_csv
 from navd.model import topics
-from navd.model.samples import GnssFix, ImuSample, NavState
+from navd.model.samples import Event, GnssFix, ImuSample, NavState
 from navd.recording.reader import open_recording
 
 DRIVE = Path(__file__).resolve().parent.parent / "navd" / "data" / "drive_0708.mcap"
@@ -101,6 +101,7 @@ def _cut_drive() -> tuple[navd_config.Config, list[ImuSample], list[GnssFix]]:
 def _time_to_navigate(cfg: navd_config.Config, samples: Iterable[ImuSample | GnssFix]) -> float | None:
     """Seconds from the first fix to the first navigating state with a position (None: never)."""
     eng = make_engine(cfg)
+    said: list[Event] = []
     ordered = sorted(samples, key=lambda s: s.t)
     t_fix = next(s.t for s in ordered if isinstance(s, GnssFix) and s.has_fix)
     t_next = ordered[0].t
@@ -109,7 +110,13 @@ def _time_to_navigate(cfg: navd_config.Config, samples: Iterable[ImuSample | Gns
         while t_next < s.t:
             t_next += 0.02
             for o in eng.advance_to(t_next):
+                if isinstance(o, Event) and o.kind == "gnss.no_accuracy":
+                    said.append(o)
                 if isinstance(o, NavState) and o.mode in ("navigating", "outage") and o.lat_deg is not None:
+                    # a receiver without accuracy is never silent: counted and said once
+                    if not any(s.h_std_m is not None or s.hdop is not None for s in ordered if isinstance(s, GnssFix)):
+                        assert eng.diagnostics()["counters"].get("gnss_no_accuracy", 0) > 0
+                        assert len(said) == 1, said
                     return o.t - t_fix
     return None
 

@@ -27,12 +27,7 @@ NOT_FROM_ESTIMATION = (*IO_AND_CLOCK, "navd.daemon", "navd.recording", "navd.stu
 
 # Known violations of today's code, each with the one who must remove it: (rule, file, imported name).
 # The lead resolves them at merge; an entry that no longer occurs fails test_known_exceptions_still_occur.
-KNOWN_EXCEPTIONS: set[tuple[str, str, str]] = {
-    # the replay writes /engine/advance with the daemon's schema: the schema belongs in navd.model
-    # (schemas live there); to fix by the owner of navd/study/replay.py (lead: move ADVANCE_SCHEMA and
-    # DROPPED_SCHEMA from navd.daemon.engine_loop to navd.model and import them from there)
-    ("only navd.cli imports navd.daemon", "navd/study/replay.py", "navd.daemon.service"),
-}
+KNOWN_EXCEPTIONS: set[tuple[str, str, str]] = set()
 
 
 @dataclass(frozen=True)

@@ -15,9 +15,10 @@ FORBIDDEN = {
 FORBIDDEN_CALLS = {"open", "print", "input"}
 # what the library may import from the rest of navd: the pure data model
 ALLOWED_NAVD = ("navd.estimation", "navd.model.samples", "navd.model.constants")
-# the engine is where the configuration meets the library (it builds each filter's parameters);
-# loader.py is the daemon's engine picker (it logs the placeholder fallback), not estimation code
-SEAM = {"engine/engine.py": {"navd.config"}, "engine/loader.py": {"navd.config", "logging"}}
+# the engine is where the configuration meets the library: the engine reads its sections and the
+# supervisor builds each filter's parameters (navd.config.filter_params); loader.py is the engine picker
+SEAM = {"engine/engine.py": {"navd.config"}, "engine/supervisor.py": {"navd.config"},
+        "engine/loader.py": {"navd.config", "logging"}}
 
 
 def _modules() -> list[Path]:

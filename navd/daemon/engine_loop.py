@@ -23,6 +23,7 @@ from drivers.base import host_time_s
 from navd.daemon.hub import Hub, Subscription
 from navd.estimation.engine.loader import EngineLike
 from navd.model import topics
+from navd.model.engine_markers import ADVANCE_SCHEMA, DROPPED_SCHEMA
 from navd.model.samples import Event, t_to_ns
 from navd.recording.rotation import JsonMessage
 
@@ -30,19 +31,6 @@ log = logging.getLogger(__name__)
 
 ADVANCE_TOPIC = topics.ENGINE_ADVANCE
 DROPPED_TOPIC = topics.ENGINE_DROPPED
-ADVANCE_SCHEMA: dict[str, Any] = {
-    "title": "navd.EngineAdvance",
-    "type": "object",
-    "properties": {"t": {"type": "number", "description": "Engine.advance_to argument [s, navd timeline]"}},
-    "required": ["t"],
-}
-DROPPED_SCHEMA: dict[str, Any] = {
-    "title": "navd.EngineDropped",
-    "type": "object",
-    "properties": {"seqs": {"type": "array", "items": {"type": "integer"},
-                            "description": "sequence numbers of inputs the engine queue dropped"}},
-    "required": ["seqs"],
-}
 # A device is reported lost after this long without samples [s]
 LOST_AFTER_S = {topics.IMU: 0.5, topics.GNSS_FIX: 3.0, topics.WHEEL: 1.0}
 DEVICE_OF_TOPIC = {topics.IMU: "imu", topics.GNSS_FIX: "gnss", topics.WHEEL: "can"}

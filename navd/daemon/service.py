@@ -35,10 +35,8 @@ from drivers.registry import build_drivers
 from navd.config import Config
 from navd.daemon import health
 from navd.daemon.engine_loop import (
-    ADVANCE_SCHEMA,
     ADVANCE_TOPIC,
     DEVICE_OF_TOPIC,
-    DROPPED_SCHEMA,
     DROPPED_TOPIC,
     LOST_AFTER_S,
     EngineLoop,
@@ -49,6 +47,7 @@ from navd.daemon.scheduler import PeriodicLoop
 from navd.daemon.sdnotify import Notifier
 from navd.estimation.engine.loader import EngineLike, make_engine
 from navd.model import topics
+from navd.model.engine_markers import ADVANCE_SCHEMA, DROPPED_SCHEMA
 from navd.model.samples import Diagnostics, Event, GnssFix, ImuSample, NavState, WheelSpeed, t_to_ns
 from navd.recording.rotation import JsonMessage, RecordingManager
 

@@ -391,7 +391,7 @@ class _OutWriter:
         self.seq = 0
 
     def write(self, topic: str, msg: Any) -> None:
-        from navd.daemon.service import ADVANCE_SCHEMA
+        from navd.model.engine_markers import ADVANCE_SCHEMA
         from navd.model.location import location_from_state, location_schema
         from navd.model.samples import t_to_ns
 

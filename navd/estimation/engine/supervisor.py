@@ -47,6 +47,13 @@ from navd.model.samples import GnssFix, WheelSpeed
 REJECT_EVENT_PERIOD_S = 5.0  # at most one measurement.rejected event per kind in this time
 
 
+# what a user is told the first time a fix needs a fallback (the counter keeps the number)
+_FLAG_DETAIL = {
+    "no_accuracy": "GNSS fixes carry no std or HDOP: using the [fusion] no_accuracy_* std of their fix quality",
+    "zero_sats": "a GNSS fix reports 0 satellites used: its std is inflated by [fusion] zero_sats_std_scale",
+}
+
+
 class Supervisor:
     def __init__(self, config: Any, filter_name: str, rate_hz: float, noise: ImuNoise, lever: np.ndarray,
                  aligner: Aligner, outbox: Outbox, counters: dict[str, int]) -> None:
@@ -133,6 +140,11 @@ class Supervisor:
         if not chk.ok:
             self._bad(chk.reason)
             return
+        for flag in chk.flags:  # used with a fallback: counted in diagnostics, said once per kind
+            key = f"gnss_{flag}"
+            self.counters[key] = self.counters.get(key, 0) + 1
+            if self.counters[key] == 1:
+                self.out.event(float(fix.t), f"gnss.{flag}", _FLAG_DETAIL.get(flag, flag), {"flag": flag})
         if self.origin is None:
             alt = fix.alt_m if fix.alt_m is not None and math.isfinite(fix.alt_m) else 0.0
             self.origin = LocalFrame(float(fix.lat_deg), float(fix.lon_deg), float(alt))  # type: ignore[arg-type]
