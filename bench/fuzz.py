@@ -37,6 +37,8 @@ sys.path.insert(0, str(ROOT / "tests" / "fuzz"))
 
 import fuzz_targets as ft  # noqa: E402
 
+ft.quiet_logs()  # a long run feeds millions of damaged frames: no warning per frame
+
 # modules whose code the coverage feedback should see, per target (imported before instrumenting)
 MODULES = {
     "nmea": ["drivers.nmea", "pynmea2"],

@@ -110,8 +110,17 @@ def _imu_only(inp: Inputs) -> Inputs:
                                is_gnss=np.array([isinstance(s, GnssFix) for s in keep]))
 
 
-def test_short_outage_study(mcap: Path) -> None:
-    inp = load_inputs(mcap)
+@pytest.fixture(scope="module")
+def mcap_16min(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The first 16 minutes: the study's outages end at 930 s and the engine is causal, so the figures
+    equal those on the whole drive at a quarter of the cost."""
+    out = tmp_path_factory.mktemp("kingston16") / "kingston16.mcap"
+    assert main(["import", "kingston", str(DATA), "--max-duration-s", "960", "--out", str(out)]) == 0
+    return out
+
+
+def test_short_outage_study(mcap_16min: Path) -> None:
+    inp = load_inputs(mcap_16min)
     wins = [Outage(inp.t_start_s + r, inp.t_start_s + r + OUTAGE_S, "custom") for r in OUTAGE_STARTS_S]
     got: dict[tuple[str, str], list[float]] = {}
     for run, ii in (("obd", inp), ("imu", _imu_only(inp))):

@@ -125,4 +125,7 @@ def test_real_clock_ticks_on_the_grid() -> None:
     lp = asyncio.run(main())
     k = [round((d - deadlines[0]) / 0.005, 6) for d in deadlines]
     assert all(x == int(x) for x in k) and k == sorted(set(k))  # on the grid, increasing, no repeats
-    assert lp.ticks + lp.skipped == int(k[-1]) + 1  # every grid point either ticked or counted as skipped
+    assert lp.ticks == len(deadlines)
+    # every grid point up to the last tick either ticked or was counted as skipped (the loop may skip more
+    # points after it while it is being stopped on a busy machine; the exact count is the virtual-time test's)
+    assert lp.ticks + lp.skipped >= int(k[-1]) + 1

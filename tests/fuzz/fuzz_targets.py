@@ -39,9 +39,20 @@ TARGETS = ("nmea", "sdk", "legacy", "can", "dbc", "toml", "csv", "rtklib", "mcap
 STREAM_TARGETS = ("nmea", "sdk", "legacy", "can")
 
 # The decoders log each damaged frame; a fuzzer feeds millions of them.
-logging.getLogger("drivers").setLevel(logging.CRITICAL)
-logging.getLogger("firmware_interface").setLevel(logging.CRITICAL)
-logging.getLogger("navd").setLevel(logging.CRITICAL)
+QUIET_LOGGERS = ("drivers", "firmware_interface", "navd")
+
+
+def quiet_logs() -> dict[str, int]:
+    """Silence the decoders' per-frame warnings; returns the old levels for :func:`restore_logs`."""
+    old = {name: logging.getLogger(name).level for name in QUIET_LOGGERS}
+    for name in QUIET_LOGGERS:
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+    return old
+
+
+def restore_logs(old: dict[str, int]) -> None:
+    for name, level in old.items():
+        logging.getLogger(name).setLevel(level)
 
 
 # ---------------------------------------------------------------------- seeds
