@@ -26,8 +26,10 @@ from emulators.nmea import epochs_from_fixes, fixes_from_recording
 from navd.model.samples import GnssFix
 
 DATA = Path(__file__).parent / "data" / "gpsd"
+# Fields a damaged stream may only drop, never alter.  Not the stds (h_std_m, v_std_m): they come from GST
+# when it survives and from DOP x UERE when it is lost, so losing a sentence legitimately changes them.
 FIELDS = ("quality", "lat_deg", "lon_deg", "alt_m", "alt_msl_m", "t_utc", "tod_utc_s", "speed_mps",
-          "course_deg", "vel_ne_mps", "hdop", "num_sats", "v_std_m")
+          "course_deg", "vel_ne_mps", "hdop", "num_sats")
 
 
 def _synth_lines() -> list[bytes]:
