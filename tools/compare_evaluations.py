@@ -15,7 +15,8 @@ TIMING = {"wall_s", "cpu_s", "realtime_factor", "realtime_factor_cpu", "jobs"}
 def walk(a: Any, b: Any, p: str, out: list[str]) -> None:
     if isinstance(a, dict) and isinstance(b, dict):
         for k in sorted(set(a) | set(b)):
-            if k in TIMING: continue
+            if k in TIMING:
+                continue
             if k not in a or k not in b:
                 out.append(f"{p}/{k}: only in {'new' if k in b else 'old'}")
                 continue
