@@ -99,14 +99,15 @@ def main() -> int:
     lever = stored.get("gnss", {}).get("antenna_lever_arm_m", [0.0, 0.0, 0.0])
     cfg.write_text(
         f'[vehicle]\nid = "bench"\n'
-        f'[imu]\nurl = "{imu_url}"\nrate_hz = {a.rate}\nmounting_rpy_deg = {json.dumps(mount)}\n'
+        f'[imu]\nurl = "{imu_url}"\nprotocol = "sdk"\nrate_hz = {a.rate}\nmounting_rpy_deg = {json.dumps(mount)}\n'
         f'[gnss]\nurl = "{gnss_url}"\nantenna_lever_arm_m = {json.dumps(lever)}\n'
         f'[recording]\nenabled = {"false" if a.no_record else "true"}\ndir = "{tmp / "rec"}"\n'
         f'[publisher]\nlisten = ["{ep}"]\npublish_imu = true\n'
         f'[events]\nenabled = {"false" if a.no_events else "true"}\n'
         f'[calibration]\nstate_dir = "{tmp / "state"}"\n'  # its own saved calibration, not ~/.local/state/navd
     )
-    d = subprocess.Popen([sys.executable, "-m", "navd", "run", "--config", str(cfg)], stderr=subprocess.DEVNULL)
+    log = (tmp / "daemon.log").open("wb")  # noqa: SIM115 (closed once the daemon has exited)
+    d = subprocess.Popen([sys.executable, "-m", "navd", "run", "--config", str(cfg)], stderr=log)
 
     conf = zenoh.Config()
     conf.insert_json5("mode", '"client"')
@@ -152,8 +153,10 @@ def main() -> int:
         session.close()
         d.terminate()
         d.wait(10)
+        log.close()
         imu.stop()
         gnss.stop()
+    print(f"  daemon log         : {tmp / 'daemon.log'}")
     eng = diag.get("engine") or {}
     assert isinstance(eng, dict)
     internal = (eng.get("publisher") or {}).get("imu_latency", {})
@@ -172,6 +175,9 @@ def main() -> int:
           f"p99 {pct(e2e, 0.99) * 1e6:.0f} us (n={len(e2e)}; includes the serial transport and the decoder's "
           "plausibility look-ahead of 2 samples)")
     hub = (eng.get("hub") or {}).get("subscribers", {})
+    if not e2e or not internal.get("n"):  # a figure of an idle daemon is no figure: say so and fail
+        print(f"  FAILED: the daemon published no IMU sample; see {tmp / 'daemon.log'}")
+        return 1
     drops = {k: v.get("dropped") for k, v in hub.items()} if isinstance(hub, dict) else {}
     loops = eng.get("loops", {})
     print(f"  queue drops        : {drops}; loop overruns: "
