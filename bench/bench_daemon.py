@@ -77,6 +77,9 @@ def main() -> int:
     ap.add_argument("--rate", type=float, default=100.0, help="IMU rate [Hz]")
     ap.add_argument("--no-record", action="store_true")
     ap.add_argument("--no-events", action="store_true", help="without the live vehicle-event detector")
+    ap.add_argument("--profile", metavar="OUT.prof",
+                    help="run the daemon under cProfile (its main thread: asyncio loop, drivers, engine) and "
+                         "print its top functions; the CPU figure then includes the profiler's overhead")
     a = ap.parse_args()
 
     import zenoh
@@ -107,7 +110,8 @@ def main() -> int:
         f'[calibration]\nstate_dir = "{tmp / "state"}"\n'  # its own saved calibration, not ~/.local/state/navd
     )
     log = (tmp / "daemon.log").open("wb")  # noqa: SIM115 (closed once the daemon has exited)
-    d = subprocess.Popen([sys.executable, "-m", "navd", "run", "--config", str(cfg)], stderr=log)
+    prof = ["-m", "cProfile", "-o", a.profile] if a.profile else []
+    d = subprocess.Popen([sys.executable, *prof, "-m", "navd", "run", "--config", str(cfg)], stderr=log)
 
     conf = zenoh.Config()
     conf.insert_json5("mode", '"client"')
@@ -175,6 +179,11 @@ def main() -> int:
           f"p99 {pct(e2e, 0.99) * 1e6:.0f} us (n={len(e2e)}; includes the serial transport and the decoder's "
           "plausibility look-ahead of 2 samples)")
     hub = (eng.get("hub") or {}).get("subscribers", {})
+    if a.profile:
+        import pstats
+
+        print(f"  profile of the daemon's main thread ({a.profile}), top 25 by own time:")
+        pstats.Stats(a.profile, stream=sys.stdout).sort_stats("tottime").print_stats(25)
     if not e2e or not internal.get("n"):  # a figure of an idle daemon is no figure: say so and fail
         print(f"  FAILED: the daemon published no IMU sample; see {tmp / 'daemon.log'}")
         return 1
