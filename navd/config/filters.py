@@ -139,7 +139,23 @@ def ins_params(config: Config) -> InsParams:
         zupt_sigma_mps=zc.velocity_std_mps,
         zupt_rate_hz=1.0 / zc.update_period_s,
         zaru_sigma_radps=zc.rate_std_degps * DEG_TO_RAD,
+        adaptive_vibration=adaptive_vibration_usable(config),
     )
+
+
+def adaptive_vibration_usable(config: Config) -> bool:
+    """Whether the INS may take its white noise from the step-to-step IMU changes (InsParams.adaptive_vibration).
+
+    Those changes measure vibration only when the filter's steps are short against the vehicle's
+    own motion: the step rate (the IMU rate, or the engine's prediction rate if lower) must reach
+    twice the lower edge of the vibration band (``[events] vibration_band_hz``, 8 Hz: Nyquist above
+    it).  Below (a 10 Hz tactical IMU), the change between two steps is the turning, braking and
+    pitching of the car itself, which the mechanisation integrates; taken as noise it inflates the
+    attitude and velocity covariance many times over the sensor's (Kingston: up to 1 deg/s/sqrt(Hz)
+    on the pitch axis, 2 deg tilt std after 40 s without GNSS).
+    """
+    step_rate_hz = min(config.imu.rate_hz, config.engine.rate_hz)
+    return step_rate_hz >= 2.0 * config.events.vibration_band_hz[0]
 
 
 def _vec3(v: list[float]) -> tuple[float, float, float]:
