@@ -198,7 +198,11 @@ class Supervisor:
                     pos_rejected = True
         self._filter_events(meas.t)
         vel_rej = any((not r.accepted) and r.kind in ("gnss.vel", "gnss.speed") for r in results)
-        self.n_vel_rejected = self.n_vel_rejected + 1 if vel_rej else 0
+        if not vel_rej:
+            self.n_vel_rejected = 0
+        elif self._fit_to_reset(meas):
+            self.n_vel_rejected += 1
+        # (a rejected velocity of a fix that reports itself poor is no evidence of a lock-out: count kept)
         if self.n_vel_rejected >= self.fu.reset_after_rejected_fixes:
             n = self.n_vel_rejected
             self._reset_to_gnss(meas, f"velocity rejected at {n} consecutive fixes", None)
@@ -276,9 +280,21 @@ class Supervisor:
                 fu.glitch_radius_m, 3.0 * (meas.t - self.glitch_prev.t) * (self.aligner.speed + 5.0)):
             reason = f"jump of {dist:.1f} m beyond the glitch radius, confirmed by two fixes"
         self.glitch_prev = meas if glitch else None
-        if reason:
+        if reason and self._fit_to_reset(meas):
             self._reset_to_gnss(meas, reason, {"distance_m": dist})
             self.glitch_prev = None
+
+    def _fit_to_reset(self, meas: GnssMeasurement) -> bool:
+        """A fix the filter may be reset to: its own horizontal std (per axis) within the glitch radius.
+
+        A reset replaces the state by the fix.  A receiver that reports a std beyond the radius the
+        supervisor takes as the largest believable state error (a coasting or multipath solution:
+        Kingston's urban fixes at 763-769 s report 35-67 m and are 8-33 m off, with a stale velocity)
+        would make the reset itself a jump of that size, and the next good fix another one back; its
+        rejected velocity or position is therefore no evidence that the filter is locked out.  Such
+        fixes still reach the filter with their large std (little weight)."""
+        r = self.fu.glitch_radius_m
+        return r <= 0.0 or float(meas.pos_std_enu_m[0]) <= r
 
     def _reset_to_gnss(self, meas: GnssMeasurement, reason: str, data: dict[str, Any] | None) -> None:
         assert self.filter is not None
