@@ -201,6 +201,8 @@ class InitialState:
     static_f_mps2: np.ndarray  # mean vehicle-frame specific force at standstill (gravity + bias)
     gyro_bias_std_radps: float | None = None  # a saved gyro_bias_radps: its std (the filter adds its bias
     # instability); None: the filter's own start std
+    gyro_bias_meas_std_radps: float | None = None  # gyro_bias_radps measured at a standstill: the error of
+    # that mean (window noise, the Earth rate it holds); the filter starts no tighter than this
 
 
 @dataclass(slots=True)

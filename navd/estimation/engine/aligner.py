@@ -50,6 +50,9 @@ class Aligner:
         self.roll = 0.0
         self.pitch = 0.0
         self.gyro_bias = np.zeros(3)
+        # std of the standstill window's mean rate from the sensor's white noise (0: no standstill mean)
+        self.gyro_bias_noise_std = 0.0
+        self._gyro_density = float(noise.gyro_density)
         self._gbz = 0.0
         self.static_f = np.array([0.0, 0.0, -STANDARD_GRAVITY_MPS2])
         self.att = AttitudeKF(noise.gyro_density, al.attitude_r_mps2, al.attitude_q_reduction,
@@ -162,6 +165,8 @@ class Aligner:
         self.static_f = m[:3]
         self.roll, self.pitch = level_from_gravity(m[:3])
         self.gyro_bias = m[3:] if quiet else np.zeros(3)
+        # the gyro's white noise (ARW) averaged over the window; vibration, periodic, averages out faster
+        self.gyro_bias_noise_std = self._gyro_density / math.sqrt(len(self.static.buf) * self.dt) if quiet else 0.0
         self._gbz = float(self.gyro_bias[2])
         self.att.init(self.roll, self.pitch, self.gyro_bias, math.radians(1.0 if quiet else 5.0))
         self.leveled = True

@@ -64,6 +64,20 @@ _FLAG_DETAIL = {
 }
 
 
+def standstill_bias_std(noise_std_radps: float) -> float:
+    """Error of a gyro bias taken as the mean rate over a standstill window (rad/s).
+
+    The window's white noise (its std of the mean) and the Earth rate the mean holds: at rest a
+    gyro reads its bias plus Earth's rotation, 15 deg/h, whose horizontal part points north, in a
+    direction the body frame does not know before the heading is; it is not removed, so all of it
+    counts as error.  A MEMS bias dwarfs it; a tactical IMU's (the HG1700: 1 deg/h) does not, and
+    a start std of twice the bias instability (2 deg/h) held a 10 deg/h error as known (Kingston:
+    -13.7 deg/h on the forward axis at the start, still -13.2 deg/h 150 s later)."""
+    from navd.estimation.filters.ins.earth import OMEGA_IE_RADPS
+
+    return math.hypot(noise_std_radps, OMEGA_IE_RADPS)
+
+
 class Supervisor:
     def __init__(self, config: Any, filter_name: str, rate_hz: float, noise: ImuNoise, lever: np.ndarray,
                  aligner: Aligner, outbox: Outbox, counters: dict[str, int]) -> None:
@@ -331,6 +345,7 @@ class Supervisor:
         if not math.isfinite(pos[2]):
             pos[2] = 0.0
         bg, ba, bg_std = np.array(al.gyro_bias, float), np.zeros(3), None
+        bg_meas_std = standstill_bias_std(al.gyro_bias_noise_std) if np.any(bg != 0.0) else None
         saved = self.bias_prior() if self.bias_prior is not None else None
         if saved is not None:
             ba = saved[1]
@@ -340,7 +355,7 @@ class Supervisor:
             t=meas.t, roll_rad=al.roll, pitch_rad=al.pitch, heading_rad=psi, heading_std_rad=psi_std,
             pos_enu_m=pos, pos_std_m=float(meas.pos_std_enu_m[0]), vel_enu_mps=vel, vel_std_mps=meas.vel_std_mps,
             gyro_bias_radps=bg, accel_bias_mps2=ba, static_f_mps2=np.array(al.static_f, float),
-            gyro_bias_std_radps=bg_std,
+            gyro_bias_std_radps=bg_std, gyro_bias_meas_std_radps=bg_meas_std,
         )
         flt.initialize(init)
         flt.set_stationary(meas.t, self.stationary)

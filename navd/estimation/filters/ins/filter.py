@@ -112,7 +112,8 @@ class InsFilter(NavFilter):
             # a saved bias (calibration prior): its own std and the in-run bias instability, in quadrature
             gyro_bias_radps=(math.hypot(init.gyro_bias_std_radps, self.p.gyro_bias_sigma_radps)
                              if init.gyro_bias_std_radps is not None
-                             else self.p.gyro_bias_sigma_radps * 2.0 if bg_known else None),
+                             else max(self.p.gyro_bias_sigma_radps * 2.0, init.gyro_bias_meas_std_radps or 0.0)
+                             if bg_known else None),
         )
         self.kf.initialize(x, sig)
         self.t = init.t
