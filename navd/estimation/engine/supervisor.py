@@ -78,6 +78,26 @@ def standstill_bias_std(noise_std_radps: float) -> float:
     return math.hypot(noise_std_radps, OMEGA_IE_RADPS)
 
 
+WHEEL_EPOCH_MAX_GAP_S = 2.0  # the speed change between wheel samples further apart says nothing of the rate
+
+
+def wheel_epoch_std_mps(prev: tuple[float, float] | None, t: float, speed_mps: float) -> float:
+    """Speed std of a wheel/vehicle speed sample whose epoch within its sampling interval is not known.
+
+    A slow source (OBD-II polled at 1 Hz, a logger that writes once a second) stamps a value that the
+    ECU formed somewhere in the interval before or after the stamp: with the epoch uniform over the
+    interval T, its std is T/sqrt(12), and while the car accelerates at a the speed is wrong by a
+    times that.  ``a`` from this sample and the previous one.  For CAN wheel speeds (10-100 Hz)
+    this is millimetres per second; for Kingston's 1 Hz OBD speed, braking at 1.5 m/s^2, 0.43 m/s
+    (its stamps lead the reference speed by about half a second)."""
+    if prev is None:
+        return 0.0
+    dt = t - prev[0]
+    if not (0.0 < dt <= WHEEL_EPOCH_MAX_GAP_S):
+        return 0.0
+    return abs(speed_mps - prev[1]) / dt * (dt / math.sqrt(12.0))
+
+
 class Supervisor:
     def __init__(self, config: Any, filter_name: str, rate_hz: float, noise: ImuNoise, lever: np.ndarray,
                  aligner: Aligner, outbox: Outbox, counters: dict[str, int]) -> None:
@@ -109,6 +129,7 @@ class Supervisor:
         self.gnss_lost = False
         self.n_vel_rejected = 0
         self.t_last_wheel = -math.inf
+        self._prev_wheel: tuple[float, float] | None = None  # (t, speed) of the previous wheel sample
         # saved biases (calibration.prior.bias_prior, in the filter's frame, set by the engine): the filter's
         # start values when no standstill measured the gyro bias
         self.bias_prior: Callable[[], tuple[np.ndarray, np.ndarray, float] | None] | None = None
@@ -379,12 +400,14 @@ class Supervisor:
             self.counters["bad_sample"] += 1
             return
         self.zvu.push_wheel_speed(float(ws.t), float(spd))
+        prev, self._prev_wheel = self._prev_wheel, (float(ws.t), float(spd))
         if self.filter is None or not self.fu.use_wheel_speed or self.stationary:
             return
         if ws.t - self.t_last_wheel < self.fu.wheel_period_s:
             return
         self.t_last_wheel = float(ws.t)
         std = self.fu.wheel_std_mps if ws.speed_std_mps is None else max(ws.speed_std_mps, self.fu.wheel_std_mps)
+        std = math.hypot(std, wheel_epoch_std_mps(prev, float(ws.t), float(spd)))
         r = self.filter.update_speed(SpeedMeasurement(float(ws.t), float(spd), std,
                                                       self.fu.wheel_gate_sigma))
         self._note(r, float(ws.t))
