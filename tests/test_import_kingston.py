@@ -137,3 +137,25 @@ def test_short_outage_study(mcap_16min: Path) -> None:
     for run in ("obd", "imu"):
         assert all(a < b for a, b in zip(got[(run, "ins")], got[(run, "baseline")], strict=True)), got
     assert rms[("obd", "ins")] < rms[("imu", "ins")]  # the OBD speed helps
+
+
+def test_no_jump_at_the_coasting_fixes(mcap_16min: Path) -> None:
+    """763-769 s: the receiver coasts (reports 35-67 m, is 8-33 m off, with a frozen velocity).  The
+    supervisor used to reset the INS to those fixes (velocity lock-out): the published error jumped by
+    24 m at 770 s and the main-run RMSE was 2.9 m.  Measured now: largest step 0.26 m, RMSE 1.5 m
+    (raw GPS fixes over the same 16 min: 3.79 m)."""
+    from navd.analysis.metrics import interpolate
+
+    inp = load_inputs(mcap_16min)
+    r = run_filter("ins", inp, [])
+    assert r.error is None and r.main is not None
+    m = r.main.window(inp.t_start_s + 755.0, inp.t_start_s + 780.0)
+    ref, valid = interpolate(inp.reference, m.t_s)
+    d = m.en_m[valid] - ref.en_m[valid]
+    steps = np.hypot(*np.diff(d, axis=0).T)
+    assert steps.max() < 2.0, steps.max()  # measured 0.26 m (24.3 m before)
+    assert np.hypot(*d.T).max() < 5.0  # measured 1.6 m (27 m before)
+    full = r.main.window(inp.t_start_s, inp.t_end_s)
+    ref, valid = interpolate(inp.reference, full.t_s)
+    rmse = float(np.sqrt(np.mean(np.sum((full.en_m[valid] - ref.en_m[valid]) ** 2, axis=1))))
+    assert rmse < 2.5, rmse  # measured 1.5 m
