@@ -8,12 +8,14 @@ without it (IMU + GNSS only).  Max horizontal error per outage, m:
 ==================  =======================  =========================
 run                 ins                      baseline
 ==================  =======================  =========================
-with OBD speed      3.94, 3.58, 4.40         102.75, 53.30, 58.95
-IMU only            85.11, 49.43, 11.47      104.66, 53.84, 58.95
+with OBD speed      3.02, 3.94, 2.84         102.75, 53.30, 58.95
+IMU only            4.39, 11.47, 6.83        104.66, 53.84, 58.95
 ==================  =======================  =========================
 
-With GNSS the ``ins`` horizontal RMSE over those windows is 1.69, 0.75, 1.53 m (OBD run); the
-720 s window holds the drive's worst GPS-only fix (68 m off at 725 s).
+With GNSS the ``ins`` horizontal RMSE over those windows is 1.78, 0.67, 1.25 m (OBD run); the
+720 s window holds the drive's worst GPS-only fix (68 m off at 725 s).  (Until the 10 Hz adaptive
+vibration gate, the start gyro bias std and the wheel epoch std of branch kingston: OBD 3.94, 3.58,
+4.40 and IMU only 85.11, 49.43, 11.47 m.)
 """
 
 from __future__ import annotations
@@ -130,10 +132,10 @@ def test_short_outage_study(mcap_16min: Path) -> None:
             got[(run, f)] = [c.metrics.pos_max_m for c in r.cases]
             if (run, f) == ("obd", "ins"):
                 with_gnss = [c.with_gnss.pos_rmse_m for c in r.cases]
-                assert max(with_gnss) < 3.0, with_gnss  # measured 1.69, 0.75, 1.53
+                assert max(with_gnss) < 3.0, with_gnss  # measured 1.78, 0.67, 1.25
     rms = {k: math.sqrt(sum(x * x for x in v) / len(v)) for k, v in got.items()}
-    assert rms[("obd", "ins")] < 6.0, got  # measured 3.99
-    assert rms[("imu", "ins")] < 75.0, got  # measured 57.3 (see the module doc: what limits it)
+    assert rms[("obd", "ins")] < 5.0, got  # measured 3.30 (3.99 before)
+    assert rms[("imu", "ins")] < 15.0, got  # measured 8.11 (57.3 before the 10 Hz vibration gate)
     for run in ("obd", "imu"):
         assert all(a < b for a, b in zip(got[(run, "ins")], got[(run, "baseline")], strict=True)), got
     assert rms[("obd", "ins")] < rms[("imu", "ins")]  # the OBD speed helps
