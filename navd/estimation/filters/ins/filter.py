@@ -181,9 +181,25 @@ class InsFilter(NavFilter):
         if abs(self.kf.last_omega_b[2]) > p.nhc_max_yaw_rate_radps:
             return
         self._t_nhc = self.t
-        y, H, R = nhc_fast.nhc(self.kf, self._mount_rows(), p.nhc_sigma_mps, p.nhc_sigma_vert_mps)
+        sv = self._nhc_vertical_sigma(math.hypot(x.v[0], x.v[1]))
+        y, H, R = nhc_fast.nhc(self.kf, self._mount_rows(), p.nhc_sigma_mps, sv)
         ok, ratio = self.kf.update(y, H, R, p.pseudo_gate_sd, per_row=True)
         self._count("nhc", ok and ratio <= 1.0, ratio)
+
+    def _nhc_vertical_sigma(self, speed_mps: float) -> float:
+        """Std of the vertical NHC row at this speed: ``nhc_sigma_vert_mps`` and, in quadrature, the body's
+        pitch against its path (``nhc_path_pitch_sigma_rad``, correlated over ``nhc_path_pitch_tau_s``) as
+        the white noise of the same low-frequency density at the NHC rate.
+
+        A misfit correlated over tau, taken as white at rate f, would be averaged f tau times as if
+        independent: a grade change's few seconds of it then read as evidence of a pitch or speed
+        error (through the grade, the vertical row sees the speed), which an outage keeps."""
+        p = self.p
+        s = p.nhc_sigma_vert_mps
+        if p.nhc_path_pitch_sigma_rad <= 0.0:
+            return s
+        m = speed_mps * p.nhc_path_pitch_sigma_rad
+        return math.sqrt(s * s + 2.0 * p.nhc_path_pitch_tau_s * p.nhc_rate_hz * m * m)
 
     def _count(self, kind: str, ok: bool, ratio: float) -> None:
         key = kind + (".accepted" if ok else ".rejected")

@@ -38,6 +38,12 @@ class InsParams(FilterParams):
     nhc_rate_hz: float = 10.0
     nhc_min_speed_mps: float = 1.0
     nhc_max_yaw_rate_radps: float = 30.0 * DEG_TO_RAD
+    # the body's pitch against its path (suspension and wheelbase over changes of grade, dips, bumps): the
+    # vertical NHC row misfits by speed x this angle, correlated over about the time to drive a few
+    # wheelbases. As white noise at the NHC rate f its low-frequency density 2 tau (v sigma)^2 needs the
+    # variance 2 tau f (v sigma)^2 per update, added to nhc_sigma_vert_mps^2 (0 disables the term)
+    nhc_path_pitch_sigma_rad: float = 0.5 * DEG_TO_RAD
+    nhc_path_pitch_tau_s: float = 2.0
     odo_sigma_mps: float = 0.05
     odo_scale_sigma: float = 0.02  # initial odometer scale-factor uncertainty
     odo_scale_rw_per_sqrts: float = 1e-5
