@@ -37,11 +37,13 @@ class Nominal:
     dv_prev: Vec3 = (0.0, 0.0, 0.0)
     have_prev: bool = False
     vel_delay: float = 0.0  # lag of the GNSS velocity behind the INS timeline (s)
+    lever_z: float = 0.0  # estimated down part of the lever arm IMU -> NHC / wheel reference point (m)
 
     def copy(self) -> Nominal:
         return Nominal(
             self.lat, self.lon, self.h, self.v, self.q, list(self.bg), list(self.ba), list(self.sg),
             list(self.sa), self.s_odo, list(self.mount), self.dth_prev, self.dv_prev, self.have_prev, self.vel_delay,
+            self.lever_z,
         )
 
 

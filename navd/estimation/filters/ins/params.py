@@ -49,6 +49,11 @@ class InsParams(FilterParams):
     odo_scale_rw_per_sqrts: float = 1e-5
     odo_lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # IMU -> wheel reference point (FRD)
     odo_rate_hz: float = 10.0
+    # prior std of the IMU's height above the NHC / wheel reference point, estimated online (error state
+    # ekf.IL, added to odo_lever_arm_m[2]): a roof or dashboard IMU sits well above the axis the body
+    # rolls and pitches about, so it moves sideways with the roll rate; NHC holds at the road, not at
+    # the IMU (0: not estimated)
+    nhc_lever_z_std_m: float = 0.5
     antenna_lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # IMU -> antenna (FRD)
     gnss_pos_sigma_floor_m: float = 0.3
     gnss_vel_sigma_floor_mps: float = 0.1
