@@ -15,7 +15,8 @@ records everything.  Printed:
   Zenoh query), and end to end from that arrival to a separate subscriber
   process's callback (same host monotonic clock).
 
-Goals (issue 4): p99 < 2 ms, CPU < 10 % of one core here.
+Goals (issue 13): CPU at most 5 % of one core in total (children included), p99 at most 1 ms,
+RSS at most 80 MB after 30 minutes.  A per-thread CPU breakdown (/proc/PID/task) is printed too.
 """
 
 from __future__ import annotations
@@ -57,6 +58,28 @@ def family(pid: int) -> list[int]:
 
 def cpu_family_s(pid: int) -> float:
     return sum(cpu_s(p) for p in family(pid))
+
+
+def thread_cpu_s(pid: int) -> dict[int, tuple[str, float]]:
+    """Per thread of ``pid``: (name, CPU seconds).  navd names its own threads (navd-recorder, ...);
+    the main thread is the asyncio loop; Zenoh's runtime threads carry Rust names."""
+    out: dict[int, tuple[str, float]] = {}
+    tck = os.sysconf("SC_CLK_TCK")
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        with contextlib.suppress(OSError, IndexError, ValueError):
+            f = (task / "stat").read_text().rsplit(")", 1)[1].split()
+            name = "main (asyncio loop)" if int(task.name) == pid else (task / "comm").read_text().strip()
+            out[int(task.name)] = (name, (int(f[11]) + int(f[12])) / tck)
+    return out
+
+
+def per_thread_pct(t0: dict[int, tuple[str, float]], t1: dict[int, tuple[str, float]], wall_s: float) -> dict[str, float]:
+    """CPU % of one core per thread name over the window (threads of one name summed, e.g. zenoh's)."""
+    out: dict[str, float] = {}
+    for tid, (name, c) in t1.items():
+        key = name.rstrip("0123456789-") or name
+        out[key] = out.get(key, 0.0) + 100.0 * (c - t0.get(tid, (name, 0.0))[1]) / wall_s
+    return dict(sorted(out.items(), key=lambda kv: -kv[1]))
 
 
 def rss_mb(pid: int) -> float:
@@ -138,11 +161,13 @@ def main() -> int:
             lat_e2e.clear()
         c0, w0 = cpu_s(d.pid), time.monotonic()
         f0 = cpu_family_s(d.pid)
+        th0 = thread_cpu_s(d.pid)
         end = w0 + a.minutes * 60.0
         while time.monotonic() < end:
             time.sleep(min(5.0, max(0.0, end - time.monotonic())))
         c1, w1 = cpu_s(d.pid), time.monotonic()
         f1 = cpu_family_s(d.pid)
+        th1 = thread_cpu_s(d.pid)
         rss = rss_mb(d.pid)
         rss_children = [rss_mb(p) for p in family(d.pid)[1:]]
         for r in session.get("navd/bench/diagnostics", timeout=2.0):
@@ -164,13 +189,18 @@ def main() -> int:
         e2e = list(lat_e2e)
     print(f"navd daemon benchmark: {a.minutes:g} min at {a.rate:g} Hz IMU, recording {'off' if a.no_record else 'on'}, "
           f"publishing every IMU sample, event detector {'off' if a.no_events else 'on'}")
-    print(f"  CPU                : {100.0 * (c1 - c0) / (w1 - w0):.1f} % of one core (goal < 10 %); "
-          f"with the event-detector child process: {100.0 * (f1 - f0) / (w1 - w0):.1f} %")
+    total = 100.0 * (f1 - f0) / (w1 - w0)
+    print(f"  CPU                : {100.0 * (c1 - c0) / (w1 - w0):.1f} % of one core; "
+          f"with the event-detector child process: {total:.1f} % (goal <= 5 % in total: "
+          f"{'met' if total <= 5.0 else 'NOT met'})")
+    threads = per_thread_pct(th0, th1, w1 - w0)
+    print("  CPU per thread     : " + ", ".join(f"{k} {v:.1f} %" for k, v in threads.items() if v >= 0.05))
     print(f"  RSS after run      : {rss:.0f} MB" + (f" (+ child {', '.join(f'{r:.0f}' for r in rss_children)} MB)"
                                                     if rss_children else ""))
     print(f"  IMU arrival -> put : p50 {internal.get('p50_us', float('nan')):.0f} us, "
           f"p99 {internal.get('p99_us', float('nan')):.0f} us, max {internal.get('max_us', float('nan')):.0f} us "
-          f"(n={internal.get('n', 0)}; goal p99 < 2000 us)")
+          f"(n={internal.get('n', 0)}; goal p99 <= 1000 us: "
+          f"{'met' if internal.get('p99_us', float('inf')) <= 1000 else 'NOT met'})")
     print(f"  sample t -> remote subscriber callback: p50 {pct(e2e, 0.5) * 1e6:.0f} us, "
           f"p99 {pct(e2e, 0.99) * 1e6:.0f} us (n={len(e2e)}; includes the serial transport and the decoder's "
           "plausibility look-ahead of 2 samples)")

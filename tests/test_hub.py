@@ -5,7 +5,14 @@ from __future__ import annotations
 import asyncio
 import threading
 
-from navd.daemon.hub import Hub, Subscription, ThreadSubscription
+from navd.daemon.hub import (
+    BatchSubscription,
+    DirectSubscription,
+    Envelope,
+    Hub,
+    Subscription,
+    ThreadSubscription,
+)
 
 
 def test_sequence_numbers_are_global_and_increasing() -> None:
@@ -66,3 +73,59 @@ def test_stalled_thread_consumer_never_blocks_publisher() -> None:
     release.set()
     th.join(5)
     assert got == list(range(50))
+
+
+def test_batch_subscription_hands_over_in_order_and_ends_after_the_queued_items() -> None:
+    hub = Hub()
+    sub = hub.subscribe(BatchSubscription("rec", 50, interval_s=0.01))
+    got: list[int] = []
+    batches: list[int] = []
+    started = threading.Event()
+
+    def worker() -> None:
+        started.set()
+        while (batch := sub.take()) is not None:
+            batches.append(len(batch))
+            got.extend(env.item for env in batch)
+
+    th = threading.Thread(target=worker)
+    th.start()
+    started.wait(5)
+    for i in range(40):
+        hub.publish("/imu", i, 0)
+    sub.close()  # everything offered before close() is still handed over
+    th.join(5)
+    assert not th.is_alive()
+    assert got == list(range(40))
+    assert sub.delivered == 40 and sub.dropped == 0
+    assert sum(batches) == 40 and max(batches) > 1  # in batches, not one wake-up per item
+
+
+def test_batch_subscription_full_queue_drops_incoming_and_never_blocks() -> None:
+    hub = Hub()
+    sub = hub.subscribe(BatchSubscription("rec", 50, interval_s=0.01))
+    for i in range(1000):  # nobody takes: publish must neither block nor grow the queue past maxsize
+        hub.publish("/imu", i, 0)
+    assert sub.dropped == 950 and sub.delivered == 50 and len(sub) == 50
+    assert sub.stats()["high_water"] == 50
+    batch = sub.take(0.0)
+    assert batch is not None and [e.item for e in batch] == list(range(50))
+    sub.close()
+    assert sub.take() is None
+
+
+def test_direct_subscription_runs_inside_publish_and_counts_a_failing_consumer() -> None:
+    hub = Hub()
+    seen: list[int] = []
+
+    def consume(env: Envelope) -> None:
+        if env.item == 2:
+            raise RuntimeError("zenoh went away")
+        seen.append(env.item)
+
+    sub = hub.subscribe(DirectSubscription("pub", consume, topics=["/imu"]))
+    for i in range(4):
+        hub.publish("/imu", i, 0)
+        hub.publish("/gnss/fix", i, 0)
+    assert seen == [0, 1, 3]  # in publish order, only the wanted topic; the failure did not raise
+    assert sub.delivered == 3 and sub.dropped == 1 and "zenoh went away" in sub.errors[0]

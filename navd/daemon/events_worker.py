@@ -6,9 +6,10 @@ event loop: IMU-to-Zenoh latency p99 went from 0.46 ms to 2.2 ms (bench).  A
 spawned child has its own interpreter; the daemon only pickles the IMU and
 GNSS samples into a pipe.
 
-Threads in the daemon: a sender (bounded ThreadSubscription -> pipe; a slow
-child fills the queue, which drops and counts, never blocks the loop) and a
-receiver (pipe -> ``loop.call_soon_threadsafe(output, event)``).
+Threads in the daemon: a sender (bounded BatchSubscription -> pipe, woken once
+per ``BATCH_S``, not per sample; a slow child fills the queue, which drops and
+counts, never blocks the loop) and a receiver (pipe ->
+``loop.call_soon_threadsafe(output, event)``).
 """
 
 from __future__ import annotations
@@ -17,14 +18,13 @@ import asyncio
 import json
 import logging
 import multiprocessing as mp
-import queue
 import threading
-import time
 from collections.abc import Callable
 from typing import Any
 
 from navd.config import Config
-from navd.daemon.hub import ThreadSubscription
+from navd.daemon.hub import BatchSubscription
+from navd.daemon.recorder_thread import name_os_thread
 
 log = logging.getLogger(__name__)
 
@@ -52,7 +52,7 @@ def _child_main(config_json: str, rx: Any, tx: Any) -> None:
 
 
 class EventsProcess:
-    def __init__(self, config: Config, sub: ThreadSubscription, loop: asyncio.AbstractEventLoop,
+    def __init__(self, config: Config, sub: BatchSubscription, loop: asyncio.AbstractEventLoop,
                  output: Callable[[Any], None]) -> None:
         self.sub, self.loop, self.output = sub, loop, output
         ctx = mp.get_context("spawn")  # never fork a process that runs Zenoh threads
@@ -73,31 +73,23 @@ class EventsProcess:
             t.start()
 
     def _send(self) -> None:
-        """Samples to the child in batches of up to BATCH_S: one pickle and one pipe write per
+        """Samples to the child in batches of BATCH_S: one wake-up, one pickle and one pipe write per
         batch instead of per sample (the detector looks at ~1 s windows, so 0.2 s of delay is free)."""
-        q = self.sub.queue
+        name_os_thread("navd-events-tx")
+        sub = self.sub
         try:
-            while (env := q.get()) is not None:
-                batch = [env.item]
-                end = time.monotonic() + BATCH_S
-                while len(batch) < BATCH_MAX and (left := end - time.monotonic()) > 0.0:
-                    try:
-                        env = q.get(timeout=left)
-                    except queue.Empty:
-                        break
-                    if env is None:
-                        break
-                    batch.append(env.item)
-                self._to_child.send(batch)
-                self.sent += len(batch)
-                if env is None:
-                    break
+            while (batch := sub.take(BATCH_S)) is not None:
+                for k in range(0, len(batch), BATCH_MAX):
+                    items = [env.item for env in batch[k:k + BATCH_MAX]]
+                    self._to_child.send(items)
+                    self.sent += len(items)
             self._to_child.send(None)
         except (OSError, BrokenPipeError) as e:
             self.failed = f"event detector process gone: {e}"
             log.error("%s", self.failed)
 
     def _recv(self) -> None:
+        name_os_thread("navd-events-rx")
         try:
             while True:
                 item = self._from_child.recv()

@@ -2,7 +2,11 @@
 
 Loop affinity: :meth:`Hub.publish` and :class:`Subscription` run on the event
 loop thread (drivers emit there).  :class:`ThreadSubscription` hands items to
-one worker thread (the recorder) through a ``queue.Queue``.
+one worker thread through a ``queue.Queue`` (one wake-up per item);
+:class:`BatchSubscription` hands them over in batches (the recorder, the event
+detector's sender): ``offer`` only appends to a deque, and the worker takes
+everything queued at most every ``interval_s`` (a thread wake-up per batch instead of per
+item: at ~450 items/s that was most of the hand-off's CPU).
 
 Invariants:
 
@@ -19,8 +23,9 @@ from __future__ import annotations
 
 import asyncio
 import queue
+import threading
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -133,6 +138,81 @@ class ThreadSubscription(Subscription):
         s = super().stats()
         s["queued"] = self.queue.qsize()
         return s
+
+
+class BatchSubscription(Subscription):
+    """A bounded queue read in batches by one worker thread: :meth:`take` waits up to ``interval_s``
+    and returns everything queued (oldest first), or None once :meth:`close` was called and the
+    queue is empty.
+
+    ``offer`` (loop thread) appends to a deque (atomic under the GIL) and never wakes the worker,
+    so the worker sees an item at most ``interval_s`` after it was offered (plus scheduling).
+    """
+
+    def __init__(self, name: str, maxsize: int, topics: Iterable[str] | None = None, *,
+                 interval_s: float = 0.03) -> None:
+        super().__init__(name, maxsize, topics)
+        self.interval_s = interval_s
+        self._closed = False
+        self._wake = threading.Event()  # set by close() only: ends the worker's wait early
+
+    def offer(self, env: Envelope) -> bool:
+        items = self._items
+        if len(items) >= self.maxsize:
+            self.dropped += 1
+            return False
+        items.append(env)
+        self.delivered += 1
+        n = len(items)
+        if n > self.high_water:
+            self.high_water = n
+        return True
+
+    def take(self, timeout_s: float | None = None) -> list[Envelope] | None:
+        """Wait ``timeout_s`` (default ``interval_s``) unless closed, then everything queued;
+        None when closed and drained (the worker ends)."""
+        if not self._closed:
+            self._wake.wait(self.interval_s if timeout_s is None else timeout_s)
+        closed = self._closed  # read first: every offer() came before close(), so it is queued by now
+        items = self._items
+        pop = items.popleft
+        out = [pop() for _ in range(len(items))]  # popleft, not list()+clear(): offer() may append meanwhile
+        if not out and closed:
+            return None
+        return out
+
+    def close(self) -> None:
+        """Tell the worker to finish after the queued items."""
+        self._closed = True
+        self._wake.set()
+
+    async def get(self) -> Envelope:  # pragma: no cover - a thread's queue, not the loop's
+        raise TypeError("BatchSubscription is read by a thread with take()")
+
+
+class DirectSubscription(Subscription):
+    """Hands each item to ``fn`` inside :meth:`Hub.publish`, on the loop thread (no queue, no task
+    wake-up).  For a consumer that never blocks (the Zenoh publisher: ``CongestionControl.DROP``);
+    an exception in ``fn`` is counted in ``dropped``, never raised into the driver."""
+
+    def __init__(self, name: str, fn: Callable[[Envelope], None], topics: Iterable[str] | None = None) -> None:
+        super().__init__(name, 1, topics)
+        self.fn = fn
+        self.errors: list[str] = []
+
+    def offer(self, env: Envelope) -> bool:
+        try:
+            self.fn(env)
+        except Exception as e:
+            self.dropped += 1
+            if len(self.errors) < 3:
+                self.errors.append(repr(e))
+            return False
+        self.delivered += 1
+        return True
+
+    async def get(self) -> Envelope:  # pragma: no cover - nothing is queued
+        raise TypeError("DirectSubscription queues nothing")
 
 
 class Hub:

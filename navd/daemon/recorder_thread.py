@@ -2,27 +2,46 @@
 
 Loop affinity: :meth:`RecorderThread.run` is the only code that touches the
 manager once started; the loop thread only sets ``reopen_requested`` (SIGHUP)
-and closes the subscription (``None`` ends the thread after the queued items).
+and closes the subscription (the thread ends after the queued items).
+
+Items come in batches (:class:`navd.daemon.hub.BatchSubscription`, every
+``BATCH_S``): a kill -9 loses at most ``[recording] flush_interval_s`` plus that
+interval of data.
 """
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import logging
-import queue
 import threading
 
-from navd.daemon.hub import Envelope, ThreadSubscription
+from navd.daemon.hub import BatchSubscription
 from navd.recording.rotation import RecordingManager
 
 log = logging.getLogger(__name__)
 
-IDLE_FLUSH_S = 0.2  # an idle queue flushes the recording at least this often [s]
+BATCH_S = 0.03  # the recorder takes what the hub queued this often [s] (one wake-up per batch)
+_PR_SET_NAME = 15
+_libc: ctypes.CDLL | None = None
+
+
+def name_os_thread(name: str) -> None:
+    """Give the calling thread ``name`` (first 15 bytes) in the OS (``top -H``, /proc/PID/task/*/comm);
+    Linux only, silently nothing elsewhere."""
+    global _libc
+    try:
+        if _libc is None:
+            _libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        _libc.prctl(_PR_SET_NAME, name.encode()[:15], 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
 
 
 class RecorderThread(threading.Thread):
     """Owns the RecordingManager; writes what the hub queues; ``None`` ends it."""
 
-    def __init__(self, manager: RecordingManager, sub: ThreadSubscription) -> None:
+    def __init__(self, manager: RecordingManager, sub: BatchSubscription) -> None:
         super().__init__(name="navd-recorder", daemon=True)
         self.manager = manager
         self.sub = sub
@@ -31,29 +50,25 @@ class RecorderThread(threading.Thread):
         self.write_errors = 0
 
     def run(self) -> None:
-        q = self.sub.queue
+        name_os_thread(self.name)
+        sub = self.sub
         m = self.manager
         try:
             while True:
-                env: Envelope | None | bool
-                try:
-                    env = q.get(timeout=IDLE_FLUSH_S)
-                except queue.Empty:  # idle: flush on time
-                    env = False
+                batch = sub.take()
                 if self.reopen_requested.is_set():
                     self.reopen_requested.clear()
                     m.reopen()
-                if env is None:
+                if batch is None:
                     break
-                if isinstance(env, Envelope):
+                for env in batch:
                     try:
                         m.write(env.topic, env.item, env.t_ns, env.seq)
                     except (TypeError, ValueError) as e:  # a message the writer refuses: counted, skipped
                         self.write_errors += 1
                         if self.write_errors <= 3:
                             log.error("cannot record %s message: %s", env.topic, e)
-                else:
-                    m.maybe_flush()
+                m.maybe_flush()  # on time also while idle
         except Exception as e:  # a bug here must not take navigation down: log, stop recording
             self.failed = repr(e)
             log.exception("recorder thread failed")

@@ -43,8 +43,8 @@ from navd.daemon.engine_loop import (
     LOST_AFTER_S,
     EngineLoop,
 )
-from navd.daemon.hub import Hub, Subscription, ThreadSubscription
-from navd.daemon.recorder_thread import RecorderThread
+from navd.daemon.hub import BatchSubscription, DirectSubscription, Envelope, Hub, Subscription
+from navd.daemon.recorder_thread import BATCH_S, RecorderThread
 from navd.daemon.scheduler import PeriodicLoop
 from navd.daemon.sdnotify import Notifier
 from navd.estimation.calibration.prior import METADATA_NAME, metadata_record
@@ -226,12 +226,15 @@ class Daemon:
 
     # ------------------------------------------------------------------ publisher
 
-    async def _publish_task(self, sub: Subscription, pub: Publisher) -> None:
-        while True:
-            env = await sub.get()
-            pub.put_topic(env.topic, env.item)
-            if env.topic == topics.IMU:
-                self.latency.add(time.monotonic_ns() / 1e9 - env.t_ns / 1e9)
+    def _publish(self, env: Envelope) -> None:
+        """Inside Hub.publish, on the loop thread: Zenoh puts never block (CongestionControl.DROP), so
+        the sample goes out at once, with no queue and no task wake-up per message."""
+        pub = self.publisher
+        if pub is None:
+            return
+        pub.put_topic(env.topic, env.item)
+        if env.topic == topics.IMU:
+            self.latency.add(time.monotonic_ns() / 1e9 - env.t_ns / 1e9)
 
     # ------------------------------------------------------------------ recorder
 
@@ -260,7 +263,7 @@ class Daemon:
             recovered = self.manager.recover_parts()
             self.manager.enforce_cap()
             self.manager.open()
-            sub = ThreadSubscription("recorder", 50000)
+            sub = BatchSubscription("recorder", 50000, interval_s=BATCH_S)
             self.hub.subscribe(sub)
             self.recorder = RecorderThread(self.manager, sub)
             self.recorder.start()
@@ -272,13 +275,12 @@ class Daemon:
             published = {topics.NAV_STATE, topics.NAV_EVENTS, topics.DIAGNOSTICS, topics.GNSS_FIX, topics.WHEEL}
             if self.config.publisher.publish_imu:
                 published.add(topics.IMU)
-            self.pub_sub = self.hub.subscribe(Subscription("publisher", 2000, published))
-            self._tasks.append(loop.create_task(self._publish_task(self.pub_sub, self.publisher), name="publisher"))
+            self.pub_sub = self.hub.subscribe(DirectSubscription("publisher", self._publish, published))
         events_cfg = getattr(self.config, "events", None)
         if events_cfg is not None and events_cfg.enabled:
             from navd.daemon.events_worker import EventsProcess
 
-            esub = ThreadSubscription("events", 5000, (topics.IMU, topics.GNSS_FIX))
+            esub = BatchSubscription("events", 5000, (topics.IMU, topics.GNSS_FIX))
             self.hub.subscribe(esub)
             self.events_proc = EventsProcess(self.config, esub, loop, self._output)
         for p in recovered:  # now recorded and published

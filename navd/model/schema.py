@@ -350,9 +350,95 @@ def to_dict(obj: Any) -> dict[str, Any]:
     return {n: _plain(getattr(obj, n)) for n in _field_names(type(obj))}
 
 
+# ---------------------------------------------------------------- fast encoding
+#
+# encode() runs for every recorded and published message (~300/s in the daemon).  Two costs of the
+# generic path are avoided, with the same bytes (tests/test_schema_encode.py proves it):
+# * json.dumps(..., separators=..., allow_nan=False) builds a JSONEncoder and its C encoder per call;
+#   here one C encoder with exactly those settings is made once (no circular-reference bookkeeping:
+#   a cyclic value recursed forever in _plain already, before json.dumps saw it);
+# * to_dict's per-field _plain() calls: a function generated per message type takes each field as
+#   it is when its type is already what json writes the same way (exact float/int/str/bool/None,
+#   a list or dict of those, a nested message of the exact declared type) and falls back to
+#   _plain() otherwise (numpy values, tuples, nested containers).  Nothing is copied: the dict is
+#   only encoded, never handed out.
+
+if json.encoder.c_make_encoder is not None:
+    _c_encoder: Any = json.encoder.c_make_encoder(
+        None, json.JSONEncoder().default, json.encoder.encode_basestring_ascii, None, ":", ",", False, False, False)
+else:  # pragma: no cover - CPython always has the C accelerator
+    _c_encoder = None
+_SCALAR_SET = frozenset(_SCALARS)
+
+
+def dumps_compact(obj: Any) -> bytes:
+    """``json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()``, without building an
+    encoder per call (ValueError on NaN/inf, TypeError on a value JSON cannot hold, as json.dumps)."""
+    if _c_encoder is None or type(obj) is not dict:  # pragma: no cover - the C path covers dicts
+        return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+    return "".join(_c_encoder(obj, 0)).encode()
+
+
+def _plain_list(v: Any) -> Any:
+    return v if type(v) is list and _SCALAR_SET.issuperset(map(type, v)) else _plain(v)
+
+
+def _plain_dict(v: Any) -> Any:
+    return v if type(v) is dict and _SCALAR_SET.issuperset(map(type, v.values())) else _plain(v)
+
+
+_ENCODE_DICT: dict[type, Any] = {}
+
+
+def _encode_dict_fn(cls: type) -> Any:
+    """The generated ``obj -> JSON-ready dict`` of one message type (memoised)."""
+    fn = _ENCODE_DICT.get(cls)
+    if fn is not None:
+        return fn
+    hints = _hints(cls)
+    env: dict[str, Any] = {"_S": _SCALAR_SET, "_P": _plain, "_L": _plain_list, "_D": _plain_dict,
+                           "_N": _nested_dict}
+    lines = ["def _to_json_dict(o):"]
+    items = []
+    for k, f in enumerate(dataclasses.fields(cls)):
+        base, _optional, origin, _item = _type_info(hints[f.name])
+        v = f"_v{k}"
+        lines.append(f"    {v} = o.{f.name}")
+        if base in (float, int, str, bool):
+            expr = f"{v} if {v}.__class__ in _S else _P({v})"
+        elif origin is list:
+            expr = f"_L({v})"
+        elif origin is dict:
+            expr = f"_D({v})"
+        elif isinstance(base, type) and dataclasses.is_dataclass(base):
+            env[f"_T{k}"] = base
+            expr = f"_N({v}) if {v}.__class__ is _T{k} else _P({v})"
+        else:
+            expr = f"_P({v})"
+        items.append(f"{f.name!r}: {expr}")
+    lines.append("    return {" + ", ".join(items) + "}")
+    exec("\n".join(lines), env)  # noqa: S102 - code made here from the dataclass's own field names
+    fn = env["_to_json_dict"]
+    _ENCODE_DICT[cls] = fn
+    return fn
+
+
+def _nested_dict(v: Any) -> Any:
+    return _encode_dict_fn(type(v))(v)
+
+
 def encode(obj: Any) -> bytes:
-    """Compact JSON bytes; NaN or infinity is refused (it is not JSON)."""
-    return json.dumps(to_dict(obj), separators=(",", ":"), allow_nan=False).encode()
+    """Compact JSON bytes; NaN or infinity is refused (it is not JSON).
+
+    The same bytes as ``json.dumps(to_dict(obj), separators=(",", ":"), allow_nan=False).encode()``.
+    """
+    cls = type(obj)
+    fn = _ENCODE_DICT.get(cls)
+    if fn is None:
+        if not dataclasses.is_dataclass(obj) or isinstance(obj, type):
+            return json.dumps(to_dict(obj), separators=(",", ":"), allow_nan=False).encode()
+        fn = _encode_dict_fn(cls)
+    return dumps_compact(fn(obj))
 
 
 def decode(cls: type[T], data: bytes | str) -> T:
