@@ -26,18 +26,24 @@ import queue
 import threading
 from collections import deque
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Envelope:
-    """One published item: global sequence number, topic, log time [ns] and payload."""
+    """One published item: global sequence number, topic, log time [ns] and payload.
+
+    ``payload``: the item's JSON bytes (navd.model.schema.encode) once a consumer has encoded it,
+    so the next one reuses them (the publisher encodes on the loop thread, the recorder writes the
+    same bytes); None until then.
+    """
 
     seq: int
     topic: str
     t_ns: int
     item: Any
+    payload: bytes | None = field(default=None, compare=False)
 
 
 class Subscription:
@@ -223,8 +229,13 @@ class Hub:
         self._seq = 0
         self.published: dict[str, int] = {}
 
-    def subscribe(self, sub: Subscription) -> Subscription:
-        self._subs.append(sub)
+    def subscribe(self, sub: Subscription, *, first: bool = False) -> Subscription:
+        """Add ``sub``; ``first``: offered before the others (a direct consumer whose encoded
+        payload the queued ones then reuse)."""
+        if first:
+            self._subs.insert(0, sub)
+        else:
+            self._subs.append(sub)
         return sub
 
     def unsubscribe(self, sub: Subscription) -> None:

@@ -137,10 +137,11 @@ class Publisher:
             if self.errors <= 3:
                 log.warning("zenoh put on %s failed: %s", key, e)
 
-    def put_topic(self, topic: str, msg: Any) -> None:
+    def put_topic(self, topic: str, msg: Any, payload: bytes | None = None) -> None:
+        """Publish ``msg`` of an MCAP topic on its key (if it has one); ``payload``: its encode() bytes."""
         key = TOPIC_KEYS.get(topic)
         if key is not None:
-            self.put(key, msg)
+            self.put(key, msg, payload)
 
     def stats(self) -> dict[str, Any]:
         return {"puts": dict(self.puts), "errors": self.errors, "queries": self.queries}

@@ -63,7 +63,7 @@ class RecorderThread(threading.Thread):
                     break
                 for env in batch:
                     try:
-                        m.write(env.topic, env.item, env.t_ns, env.seq)
+                        m.write(env.topic, env.item, env.t_ns, env.seq, env.payload)
                     except (TypeError, ValueError) as e:  # a message the writer refuses: counted, skipped
                         self.write_errors += 1
                         if self.write_errors <= 3:

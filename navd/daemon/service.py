@@ -52,6 +52,7 @@ from navd.estimation.engine.loader import EngineLike, make_engine
 from navd.model import pose, topics
 from navd.model.engine_markers import ADVANCE_SCHEMA, DROPPED_SCHEMA
 from navd.model.samples import Diagnostics, Event, GnssFix, ImuSample, NavState, WheelSpeed, t_to_ns
+from navd.model.schema import encode
 from navd.recording.rotation import JsonMessage, RecordingManager
 
 if TYPE_CHECKING:
@@ -232,7 +233,10 @@ class Daemon:
         pub = self.publisher
         if pub is None:
             return
-        pub.put_topic(env.topic, env.item)
+        if env.payload is None:  # encoded once: the recorder writes these same bytes (Envelope.payload)
+            with contextlib.suppress(TypeError, ValueError):  # put() counts the error when it encodes again
+                env.payload = encode(env.item)
+        pub.put_topic(env.topic, env.item, env.payload)
         if env.topic == topics.IMU:
             self.latency.add(time.monotonic_ns() / 1e9 - env.t_ns / 1e9)
 
@@ -275,7 +279,8 @@ class Daemon:
             published = {topics.NAV_STATE, topics.NAV_EVENTS, topics.DIAGNOSTICS, topics.GNSS_FIX, topics.WHEEL}
             if self.config.publisher.publish_imu:
                 published.add(topics.IMU)
-            self.pub_sub = self.hub.subscribe(DirectSubscription("publisher", self._publish, published))
+            # first: the put goes out before the queues see the item, and they reuse its JSON bytes
+            self.pub_sub = self.hub.subscribe(DirectSubscription("publisher", self._publish, published), first=True)
         events_cfg = getattr(self.config, "events", None)
         if events_cfg is not None and events_cfg.enabled:
             from navd.daemon.events_worker import EventsProcess

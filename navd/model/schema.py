@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import json.encoder
 import math
 import types
 import typing
@@ -363,8 +364,9 @@ def to_dict(obj: Any) -> dict[str, Any]:
 #   _plain() otherwise (numpy values, tuples, nested containers).  Nothing is copied: the dict is
 #   only encoded, never handed out.
 
-if json.encoder.c_make_encoder is not None:
-    _c_encoder: Any = json.encoder.c_make_encoder(
+_c_make_encoder: Any = getattr(json.encoder, "c_make_encoder", None)
+if _c_make_encoder is not None:
+    _c_encoder: Any = _c_make_encoder(
         None, json.JSONEncoder().default, json.encoder.encode_basestring_ascii, None, ":", ",", False, False, False)
 else:  # pragma: no cover - CPython always has the C accelerator
     _c_encoder = None

@@ -239,8 +239,10 @@ class RecordingManager:
 
     # ------------------------------------------------------------------ writing
 
-    def write(self, topic: str, item: Any, t_ns: int, seq: int) -> bool:
-        """Write one message (navd dataclass, raw bytes or :class:`JsonMessage`); False if not recorded."""
+    def write(self, topic: str, item: Any, t_ns: int, seq: int, payload: bytes | None = None) -> bool:
+        """Write one message (navd dataclass, raw bytes or :class:`JsonMessage`); False if not recorded.
+
+        ``payload``: a navd dataclass's ``encode()`` bytes when the caller has them already."""
         rec = self.rec
         if rec is None:
             self.dropped += 1
@@ -251,7 +253,7 @@ class RecordingManager:
             elif isinstance(item, JsonMessage):
                 rec.write_json(topic, item.schema_name, item.schema, item.obj, t_ns, seq)
             else:
-                rec.write(topic, item, t_ns, seq)
+                rec.write(topic, item, t_ns, seq, payload)
         except OSError as e:
             self._stop(e)
             self.dropped += 1

@@ -25,7 +25,7 @@ from mcap.writer import CompressionType, Writer
 from navd import __version__
 from navd.config import Config
 from navd.model.samples import TOPIC_TYPES
-from navd.model.schema import encode, schema_bytes, schema_name
+from navd.model.schema import dumps_compact, encode, schema_bytes, schema_name
 from navd.recording import wall_clock as wc
 
 log = logging.getLogger(__name__)
@@ -139,8 +139,10 @@ class McapRecorder:
 
     # ------------------------------------------------------------------ writing
 
-    def write(self, topic: str, msg: Any, log_time_ns: int, sequence: int = 0) -> None:
-        """Write a navd message dataclass (on its TOPIC_TYPES topic, or any other topic)."""
+    def write(self, topic: str, msg: Any, log_time_ns: int, sequence: int = 0, payload: bytes | None = None) -> None:
+        """Write a navd message dataclass (on its TOPIC_TYPES topic, or any other topic).
+
+        ``payload``: ``encode(msg)`` when the caller has it already (the daemon's publisher made it)."""
         cid = self._channels.get(topic)
         if cid is None:
             expected = TOPIC_TYPES.get(topic)
@@ -148,7 +150,7 @@ class McapRecorder:
                 raise TypeError(f"{topic} carries {expected.__name__}, not {type(msg).__name__}")
             cls = type(msg)
             cid = self._channel(topic, MessageEncoding.JSON, self._schema_id(schema_name(cls), schema_bytes(cls)))
-        self._add(cid, topic, encode(msg), log_time_ns, sequence)
+        self._add(cid, topic, encode(msg) if payload is None else payload, log_time_ns, sequence)
 
     def write_raw(self, topic: str, data: bytes, log_time_ns: int, sequence: int = 0) -> None:
         """Write device bytes unchanged on a schemaless channel (/raw/imu, /raw/nmea, /raw/can)."""
@@ -178,7 +180,7 @@ class McapRecorder:
                 data = json.dumps(schema, separators=(",", ":"), sort_keys=True).encode()
             # not serialised from a navd dataclass: the reader validates this channel even in a navd file
             cid = self._channel(topic, MessageEncoding.JSON, self._schema_id(schema_name, data), {UNTRUSTED_KEY: "json"})
-        payload = json.dumps(wc.shift_timestamp(obj, self.log_time_offset_ns), separators=(",", ":"), allow_nan=False).encode()
+        payload = dumps_compact(wc.shift_timestamp(obj, self.log_time_offset_ns))  # = json.dumps, compact, no NaN
         self._add(cid, topic, payload, log_time_ns, sequence)
 
     def _add(self, cid: int, topic: str, data: bytes, log_time_ns: int, sequence: int) -> None:
