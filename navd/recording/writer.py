@@ -10,15 +10,21 @@ The mcap Writer is not thread-safe: give a recorder one owner thread (or one asy
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import os
+import struct
 import time
 from collections.abc import Callable
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+from mcap._chunk_builder import ChunkBuilder
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import Message, MessageIndex
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
@@ -40,6 +46,55 @@ _COMPRESSION = {
     "lz4": CompressionType.LZ4,
     "none": CompressionType.NONE,
 }
+
+
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
+
+
+class _FastMessageIndex(MessageIndex):
+    """mcap's MessageIndex, its entries packed with one struct call (the same bytes)."""
+
+    def write(self, stream: RecordBuilder) -> None:
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        n = len(self.records)
+        stream.write4(n * 16)
+        stream.write(struct.pack(f"<{2 * n}Q", *itertools.chain.from_iterable(self.records)))
+        stream.finish_record()
+
+
+class _FastChunkBuilder(ChunkBuilder):
+    """mcap's ChunkBuilder with one struct pack and one buffer write per message record instead of
+    six packs and writes and a seek back for the length (the same bytes; mcap's Writer keeps the
+    statistics, chunk records, indexes, CRCs and summary)."""
+
+    def add_message(self, message: Message) -> None:
+        t = message.log_time
+        if self.num_messages == 0 or t < self.message_start_time:
+            self.message_start_time = t
+        if t > self.message_end_time:
+            self.message_end_time = t
+        buf = self.record_writer._buffer  # noqa: SLF001 - RecordBuilder's BytesIO (checked by install_fast_chunks)
+        cid = message.channel_id
+        idx = self.message_indices.get(cid)
+        if idx is None:
+            idx = self.message_indices[cid] = _FastMessageIndex(channel_id=cid, records=[])
+        idx.records.append((t, buf.tell()))
+        self.num_messages += 1
+        data = message.data
+        buf.write(_MESSAGE_HEAD.pack(Opcode.MESSAGE, 22 + len(data), cid, message.sequence, t, message.publish_time))
+        buf.write(data)
+
+
+def install_fast_chunks(writer: Writer) -> bool:
+    """Give an mcap Writer (not started yet) the fast chunk builder; False (mcap's own kept) when this
+    mcap version is not laid out as expected."""
+    attr = "_Writer__chunk_builder"
+    cb = getattr(writer, attr, None)
+    if type(cb) is not ChunkBuilder or not hasattr(cb.record_writer, "_buffer") or cb.num_messages:
+        return False
+    setattr(writer, attr, _FastChunkBuilder())
+    return True
 
 
 def part_path(path: str | os.PathLike[str]) -> Path:
@@ -103,6 +158,7 @@ class McapRecorder:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.part_path, "wb")  # noqa: SIM115 - closed in close()
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+        install_fast_chunks(self._writer)
         self._writer.start(profile="", library=f"navd {__version__}")
         self._channels: dict[str, int] = {}
         self._schemas: dict[tuple[str, bytes], int] = {}
