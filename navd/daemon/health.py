@@ -11,6 +11,8 @@ from collections import deque
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any, Protocol
 
+import numpy as np
+
 from navd.model import topics
 from navd.model.samples import Event, NavState
 
@@ -47,11 +49,14 @@ class Latency:
         self.values.append(v)
 
     def summary(self) -> dict[str, float]:
-        if not self.values:
+        """p50, p99 and max [us] of the window: the order statistics of a full sort, by a partial one
+        (every diagnostics period over 20000 values: sorting them all was a visible cost)."""
+        n = len(self.values)
+        if not n:
             return {}
-        v = sorted(self.values)
-        return {"n": len(v), "p50_us": v[len(v) // 2] * 1e6, "p99_us": v[min(len(v) - 1, int(len(v) * 0.99))] * 1e6,
-                "max_us": v[-1] * 1e6}
+        i50, i99 = n // 2, min(n - 1, int(n * 0.99))
+        v = np.partition(np.fromiter(self.values, dtype=float, count=n), (i50, i99, n - 1))
+        return {"n": n, "p50_us": float(v[i50]) * 1e6, "p99_us": float(v[i99]) * 1e6, "max_us": float(v[n - 1]) * 1e6}
 
 
 class FusionStall:
