@@ -129,3 +129,15 @@ def test_direct_subscription_runs_inside_publish_and_counts_a_failing_consumer()
         hub.publish("/gnss/fix", i, 0)
     assert seen == [0, 1, 3]  # in publish order, only the wanted topic; the failure did not raise
     assert sub.delivered == 3 and sub.dropped == 1 and "zenoh went away" in sub.errors[0]
+
+
+def test_routes_follow_subscribe_and_unsubscribe() -> None:
+    hub = Hub()
+    a = hub.subscribe(Subscription("a", 10, topics=["/imu"]))
+    hub.publish("/imu", 1, 0)
+    b = hub.subscribe(Subscription("b", 10))  # after /imu was routed once
+    hub.publish("/imu", 2, 0)
+    hub.unsubscribe(a)
+    hub.publish("/imu", 3, 0)
+    assert [e.item for e in a.drain()] == [1, 2]
+    assert [e.item for e in b.drain()] == [2, 3]

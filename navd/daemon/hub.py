@@ -228,6 +228,7 @@ class Hub:
         self._subs: list[Subscription] = []
         self._seq = 0
         self.published: dict[str, int] = {}
+        self._routes: dict[str, tuple[Subscription, ...]] = {}  # topic -> the subscriptions that want it
 
     def subscribe(self, sub: Subscription, *, first: bool = False) -> Subscription:
         """Add ``sub``; ``first``: offered before the others (a direct consumer whose encoded
@@ -236,22 +237,28 @@ class Hub:
             self._subs.insert(0, sub)
         else:
             self._subs.append(sub)
+        self._routes.clear()
         return sub
 
     def unsubscribe(self, sub: Subscription) -> None:
         if sub in self._subs:
             self._subs.remove(sub)
+        self._routes.clear()
 
     def next_seq(self) -> int:
         self._seq += 1
         return self._seq
 
     def publish(self, topic: str, item: Any, t_ns: int) -> Envelope:
-        env = Envelope(self.next_seq(), topic, t_ns, item)
-        self.published[topic] = self.published.get(topic, 0) + 1
-        for sub in self._subs:
-            if sub.wants(topic):
-                sub.offer(env)
+        self._seq += 1
+        env = Envelope(self._seq, topic, t_ns, item)
+        published = self.published
+        published[topic] = published.get(topic, 0) + 1
+        route = self._routes.get(topic)
+        if route is None:  # first item of this topic since the subscriptions changed
+            route = self._routes[topic] = tuple(sub for sub in self._subs if sub.wants(topic))
+        for sub in route:
+            sub.offer(env)
         return env
 
     @property
