@@ -43,8 +43,8 @@ from navd.daemon.engine_loop import (
     LOST_AFTER_S,
     EngineLoop,
 )
-from navd.daemon.hub import Hub, Subscription, ThreadSubscription
-from navd.daemon.recorder_thread import RecorderThread
+from navd.daemon.hub import BatchSubscription, DirectSubscription, Envelope, Hub, Subscription
+from navd.daemon.recorder_thread import BATCH_S, RecorderThread
 from navd.daemon.scheduler import PeriodicLoop
 from navd.daemon.sdnotify import Notifier
 from navd.estimation.calibration.prior import METADATA_NAME, metadata_record
@@ -52,6 +52,7 @@ from navd.estimation.engine.loader import EngineLike, make_engine
 from navd.model import pose, topics
 from navd.model.engine_markers import ADVANCE_SCHEMA, DROPPED_SCHEMA
 from navd.model.samples import Diagnostics, Event, GnssFix, ImuSample, NavState, WheelSpeed, t_to_ns
+from navd.model.schema import encode
 from navd.recording.rotation import JsonMessage, RecordingManager
 
 if TYPE_CHECKING:
@@ -226,12 +227,18 @@ class Daemon:
 
     # ------------------------------------------------------------------ publisher
 
-    async def _publish_task(self, sub: Subscription, pub: Publisher) -> None:
-        while True:
-            env = await sub.get()
-            pub.put_topic(env.topic, env.item)
-            if env.topic == topics.IMU:
-                self.latency.add(time.monotonic_ns() / 1e9 - env.t_ns / 1e9)
+    def _publish(self, env: Envelope) -> None:
+        """Inside Hub.publish, on the loop thread: Zenoh puts never block (CongestionControl.DROP), so
+        the sample goes out at once, with no queue and no task wake-up per message."""
+        pub = self.publisher
+        if pub is None:
+            return
+        if env.payload is None:  # encoded once: the recorder writes these same bytes (Envelope.payload)
+            with contextlib.suppress(TypeError, ValueError):  # put() counts the error when it encodes again
+                env.payload = encode(env.item)
+        pub.put_topic(env.topic, env.item, env.payload)
+        if env.topic == topics.IMU:
+            self.latency.add(time.monotonic_ns() / 1e9 - env.t_ns / 1e9)
 
     # ------------------------------------------------------------------ recorder
 
@@ -260,7 +267,7 @@ class Daemon:
             recovered = self.manager.recover_parts()
             self.manager.enforce_cap()
             self.manager.open()
-            sub = ThreadSubscription("recorder", 50000)
+            sub = BatchSubscription("recorder", 50000, interval_s=BATCH_S)
             self.hub.subscribe(sub)
             self.recorder = RecorderThread(self.manager, sub)
             self.recorder.start()
@@ -272,13 +279,13 @@ class Daemon:
             published = {topics.NAV_STATE, topics.NAV_EVENTS, topics.DIAGNOSTICS, topics.GNSS_FIX, topics.WHEEL}
             if self.config.publisher.publish_imu:
                 published.add(topics.IMU)
-            self.pub_sub = self.hub.subscribe(Subscription("publisher", 2000, published))
-            self._tasks.append(loop.create_task(self._publish_task(self.pub_sub, self.publisher), name="publisher"))
+            # first: the put goes out before the queues see the item, and they reuse its JSON bytes
+            self.pub_sub = self.hub.subscribe(DirectSubscription("publisher", self._publish, published), first=True)
         events_cfg = getattr(self.config, "events", None)
         if events_cfg is not None and events_cfg.enabled:
             from navd.daemon.events_worker import EventsProcess
 
-            esub = ThreadSubscription("events", 5000, (topics.IMU, topics.GNSS_FIX))
+            esub = BatchSubscription("events", 5000, (topics.IMU, topics.GNSS_FIX))
             self.hub.subscribe(esub)
             self.events_proc = EventsProcess(self.config, esub, loop, self._output)
         for p in recovered:  # now recorded and published
