@@ -10,16 +10,21 @@ import numpy as np
 WGS84_A_M = 6378137.0
 WGS84_F = 1.0 / 298.257223563
 WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
+_B_M = WGS84_A_M * (1.0 - WGS84_F)  # semi-minor axis
+_EP2 = (WGS84_A_M * WGS84_A_M - _B_M * _B_M) / (_B_M * _B_M)  # second eccentricity squared
 
 
 def lla_to_ecef(lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
     """Geodetic (deg, deg, m above ellipsoid) -> ECEF metres."""
+    return np.array(_lla_to_ecef(lat_deg, lon_deg, alt_m))
+
+
+def _lla_to_ecef(lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
+    """:func:`lla_to_ecef` as python floats (the per-step solution path)."""
     lat, lon = math.radians(lat_deg), math.radians(lon_deg)
     s, c = math.sin(lat), math.cos(lat)
     n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * s * s)
-    return np.array(
-        [(n + alt_m) * c * math.cos(lon), (n + alt_m) * c * math.sin(lon), (n * (1.0 - WGS84_E2) + alt_m) * s]
-    )
+    return (n + alt_m) * c * math.cos(lon), (n + alt_m) * c * math.sin(lon), (n * (1.0 - WGS84_E2) + alt_m) * s
 
 
 def ecef_to_lla(xyz: np.ndarray | tuple[float, float, float]) -> tuple[float, float, float]:
@@ -27,8 +32,7 @@ def ecef_to_lla(xyz: np.ndarray | tuple[float, float, float]) -> tuple[float, fl
     x, y, z = float(xyz[0]), float(xyz[1]), float(xyz[2])
     lon = math.atan2(y, x)
     p = math.hypot(x, y)
-    b = WGS84_A_M * (1.0 - WGS84_F)
-    ep2 = (WGS84_A_M * WGS84_A_M - b * b) / (b * b)
+    b, ep2 = _B_M, _EP2
     th = math.atan2(z * WGS84_A_M, p * b)
     st, ct = math.sin(th), math.cos(th)
     lat = math.atan2(z + ep2 * b * st * st * st, p - WGS84_E2 * WGS84_A_M * ct * ct * ct)
@@ -63,11 +67,12 @@ class LocalFrame:
         return np.array(self._r)  # type: ignore[attr-defined]
 
     def to_enu(self, lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
-        x = lla_to_ecef(lat_deg, lon_deg, alt_m)
-        o = self._o  # type: ignore[attr-defined]
-        d = (x[0] - o[0], x[1] - o[1], x[2] - o[2])
-        r = self._r  # type: ignore[attr-defined]
-        return np.array([r[i][0] * d[0] + r[i][1] * d[1] + r[i][2] * d[2] for i in range(3)])
+        x0, x1, x2 = _lla_to_ecef(lat_deg, lon_deg, alt_m)
+        o0, o1, o2 = self._o  # type: ignore[attr-defined]
+        d0, d1, d2 = x0 - o0, x1 - o1, x2 - o2
+        r0, r1, r2 = self._r  # type: ignore[attr-defined]
+        return np.array((r0[0] * d0 + r0[1] * d1 + r0[2] * d2, r1[0] * d0 + r1[1] * d1 + r1[2] * d2,
+                         r2[0] * d0 + r2[1] * d1 + r2[2] * d2))
 
     def to_lla(self, enu_m: np.ndarray | tuple[float, float, float]) -> tuple[float, float, float]:
         e, n, u = float(enu_m[0]), float(enu_m[1]), float(enu_m[2])

@@ -40,12 +40,13 @@ class OutputPredictor:
         ``t_shift`` later (the GNSS timeline); ``extra`` is merged into the filter's extras."""
         e, n, u = sol.pos_enu_m.tolist()
         ve, vn, vu = sol.vel_enu_mps.tolist()
+        a3, g3 = sol.accel_bias_mps2.tolist(), sol.gyro_bias_radps.tolist()
         psi = sol.heading_rad
         dtp = t_out - t_f
         if dtp > 0 and not stationary:
             i_f, i_w = hist.integrals(t_f, t_out)
-            dpsi = i_w - float(sol.gyro_bias_radps[2]) * dtp
-            ab = float(sol.accel_bias_mps2[0]) + STANDARD_GRAVITY_MPS2 * math.sin(sol.pitch_rad)
+            dpsi = i_w - g3[2] * dtp
+            ab = a3[0] + STANDARD_GRAVITY_MPS2 * math.sin(sol.pitch_rad)
             dv = i_f - ab * dtp
             v = math.hypot(ve, vn)
             course = math.atan2(ve, vn) if v > SPEED_MIN_MPS else psi
@@ -65,7 +66,7 @@ class OutputPredictor:
             lat, lon, alt = origin.to_lla((e, n, u))
         spd = math.hypot(ve, vn)
         distance = sol.distance_m if sol.distance_m is not None else 0.0
-        ba, bg = self._biases_body(sol)
+        ba, bg = self._biases_body(a3, g3)
         if extra:
             extra = {**sol.extra, **extra} if sol.extra else extra
         else:
@@ -80,8 +81,7 @@ class OutputPredictor:
             t_fused=t_f + t_shift, extra=extra or None,
         )
 
-    def _biases_body(self, sol: NavSolution) -> tuple[tuple[float, ...], tuple[float, ...]]:
-        a3, g3 = sol.accel_bias_mps2.tolist(), sol.gyro_bias_radps.tolist()
+    def _biases_body(self, a3: list[float], g3: list[float]) -> tuple[tuple[float, ...], tuple[float, ...]]:
         key = (a3, g3)
         if key != self._bias_key:  # biases change only at updates: rotate once per change
             C = self._C  # vehicle -> body is C^T

@@ -89,6 +89,7 @@ class Supervisor:
         self._set_att: Any = None
         self.last_sol: NavSolution | None = None
         self.mode = Mode.WARMING
+        self._mode_memo: dict[tuple[bool, ...], Mode] = {}
         self.t_last_gnss_ok = -math.inf
         self.t_reject_start: float | None = None
         self.glitch_prev: GnssMeasurement | None = None
@@ -410,6 +411,13 @@ class Supervisor:
 
     def _set_mode(self, running: bool, warming: bool, age: float) -> Mode:
         al = self.aligner
-        self.mode = next_mode(ModeInputs(running, warming, al.leveled, al.warm_done, self.stationary,
-                                         self.gnss_lost, age, self.fu.degraded_after_s))
-        return self.mode
+        deg = self.fu.degraded_after_s
+        # next_mode is pure and reads the age only as ``age > degraded_after_s``: one table
+        # evaluation per distinct set of conditions, not one per step
+        key = (running, warming, al.leveled, al.warm_done, self.stationary, self.gnss_lost, age > deg)
+        mode = self._mode_memo.get(key)
+        if mode is None:
+            mode = self._mode_memo[key] = next_mode(ModeInputs(running, warming, al.leveled, al.warm_done,
+                                                               self.stationary, self.gnss_lost, age, deg))
+        self.mode = mode
+        return mode

@@ -77,6 +77,11 @@ class InsEkf:
         self._rows_q: object = None
         self._rows = quat_to_dcm((1.0, 0.0, 0.0, 0.0))
         self._qc = self._process_noise_density()
+        # the densities add_process_noise scales by dt, as python floats (one multiply each, as numpy's)
+        qc = self._qc
+        self._q_diag = qc[self._q_diag_idx].tolist()
+        self._q_blk = (qc[IA:IA + 3].tolist(), qc[IV:IV + 3].tolist())
+        self._q_floor = (float(qc[IA]), float(qc[IV]))
         self._floor = self._variance_floor()
         self._ceil = self._variance_ceiling()
         # covariance-propagation accumulator (mechanisation runs every sample)
@@ -252,18 +257,17 @@ class InsEkf:
         One scatter-add of python floats (the diagonal and the two rotated 3 x 3
         blocks): numpy's per-call cost, not the arithmetic, dominates at this size.
         """
-        qc = self._qc
         hold = self.hold_heading
+        vals = [q * dt for q in self._q_diag]
         if self.p.adaptive_vibration and self._vib_dt > 0.0:
             # white-noise density per body axis from the step-to-step changes: sigma_step^2 * dt_step
             # (a change of two independent samples has twice the variance); never below the configured
             kd = 0.5 * self._vib_dt
-            qa0, qv0 = float(qc[IA]), float(qc[IV])
+            qa0, qv0 = self._q_floor
             vw, vf = self._vib_w, self._vib_f
             qa = (max(vw[0] * kd, qa0), max(vw[1] * kd, qa0), max(vw[2] * kd, qa0))
             qv = (max(vf[0] * kd, qv0), max(vf[1] * kd, qv0), max(vf[2] * kd, qv0))
             (a0, a1, a2), (b0, b1, b2), (e0, e1, e2) = self.dcm_rows()
-            vals = (qc[self._q_diag_idx] * dt).tolist()
             for q0, q1, q2 in (qa, qv):  # C diag(q) C^T dt (symmetric: six entries)
                 x0, x1, x2 = a0 * q0, a1 * q1, a2 * q2
                 y0, y1, y2 = b0 * q0, b1 * q1, b2 * q2
@@ -276,10 +280,8 @@ class InsEkf:
                 s22 = (z0 * e0 + z1 * e1 + z2 * e2) * dt
                 vals += (s00, s01, s02, s01, s11, s12, s02, s12, s22)
         else:  # the configured densities, diagonal
-            vals = (qc[self._q_diag_idx] * dt).tolist()
-            for i0 in (IA, IV):
-                a0, a1, a2 = (qc[i0:i0 + 3] * dt).tolist()
-                vals += (a0, 0.0, 0.0, 0.0, a1, 0.0, 0.0, 0.0, a2)
+            for q3 in self._q_blk:
+                vals += (q3[0] * dt, 0.0, 0.0, 0.0, q3[1] * dt, 0.0, 0.0, 0.0, q3[2] * dt)
         if hold:  # no heading error growth at standstill: zero the attitude block's down row and column
             n = len(vals) - 18
             for k in (2, 5, 6, 7, 8):

@@ -135,9 +135,7 @@ class InsFilter(NavFilter):
         if dt <= 0.0 or not self.initialized:
             self.t = float(step.t)
             return
-        dth = step.dtheta_rad
-        dv = step.dv_mps
-        self.kf.predict((float(dth[0]), float(dth[1]), float(dth[2])), (float(dv[0]), float(dv[1]), float(dv[2])), dt)
+        self.kf.predict(tuple(step.dtheta_rad.tolist()), tuple(step.dv_mps.tolist()), dt)  # python floats
         self.t = float(step.t)
         x = self.kf.x
         self._vhist.add(self.t, x.v)

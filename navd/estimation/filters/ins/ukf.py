@@ -21,24 +21,38 @@ from navd.estimation.filters.ins.filter import InsFilter
 from navd.estimation.filters.ins.mechanization import Nominal
 from navd.estimation.filters.ins.rotations import quat_to_dcm
 
+# numpy's own helpers (np.cross, np.linalg.norm, np.stack, np.eye) spend more time on their argument
+# handling than on 51 x 3 numbers; the helpers below do the same elementwise operations (so the same
+# bits) without it.  Reductions and matrix products stay numpy's.
+_EYE3 = np.eye(3)[None]
+_EYE3.flags.writeable = False
+_SKEW_POS = np.array((1, 2, 3, 5, 6, 7))  # flat 3 x 3 positions of the skew entries
+_SKEW_SRC = np.array((2, 1, 2, 0, 1, 0))  # ... the vector component each holds
+_SKEW_SIGN = np.array((-1.0, 1.0, 1.0, -1.0, -1.0, 1.0))  # (x -1.0 is an exact negation)
+_ROT1 = np.array((1, 2, 0))
+_ROT2 = np.array((2, 0, 1))
+
 
 def _skew_batch(v: np.ndarray) -> np.ndarray:
-    S = np.zeros((v.shape[0], 3, 3))
-    S[:, 0, 1], S[:, 0, 2] = -v[:, 2], v[:, 1]
-    S[:, 1, 0], S[:, 1, 2] = v[:, 2], -v[:, 0]
-    S[:, 2, 0], S[:, 2, 1] = -v[:, 1], v[:, 0]
-    return S
+    S = np.zeros((v.shape[0], 9))
+    S[:, _SKEW_POS] = v[:, _SKEW_SRC] * _SKEW_SIGN
+    return S.reshape(-1, 3, 3)
+
+
+def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.cross of (m, 3) rows: the products a1 b2 - a2 b1, a2 b0 - a0 b2, a0 b1 - a1 b0, as numpy forms them."""
+    return a[:, _ROT1] * b[:, _ROT2] - a[:, _ROT2] * b[:, _ROT1]
 
 
 def _rodrigues_batch(phi: np.ndarray) -> np.ndarray:
     """exp([phi x]) for each row of phi, shape (n, 3, 3)."""
-    a = np.linalg.norm(phi, axis=1)
+    a = np.sqrt(np.add.reduce(phi * phi, axis=1))  # np.linalg.norm(phi, axis=1)
     small = a < 1e-10
     a_safe = np.where(small, 1.0, a)
     K = _skew_batch(phi / a_safe[:, None])
     s = np.where(small, 0.0, np.sin(a))[:, None, None]
     c = np.where(small, 0.0, 1.0 - np.cos(a))[:, None, None]
-    return np.eye(3)[None] + s * K + c * (K @ K)
+    return _EYE3 + s * K + c * (K @ K)
 
 
 class InsUkfCore(InsEkf):
@@ -56,6 +70,7 @@ class InsUkfCore(InsEkf):
         wc[0] = lam / (n + lam) + (1.0 - alpha * alpha + beta)
         self._wm, self._wc = wm, wc
         self._x0: Nominal | None = None
+        self._jitter = 1e-18 * np.eye(n)  # keeps the Cholesky factor of a semi-definite P defined
 
     def predict(self, dth_raw, dv_raw, dt):  # type: ignore[no-untyped-def]
         if self._x0 is None:
@@ -76,7 +91,7 @@ class InsUkfCore(InsEkf):
         self._x0 = None
         n = NX
         try:
-            L = np.linalg.cholesky(self.P + 1e-18 * np.eye(n))
+            L = np.linalg.cholesky(self.P + self._jitter)
         except np.linalg.LinAlgError:
             w, V = np.linalg.eigh(0.5 * (self.P + self.P.T))
             L = V * np.sqrt(np.maximum(w, 0.0))
@@ -121,20 +136,23 @@ class InsUkfCore(InsEkf):
         raw_v = dv * (1.0 + np.asarray(x0.sa)) + np.asarray(x0.ba) * dt
         th = (raw_th[None, :] - bg * dt) / (1.0 + sg)
         dvb = (raw_v[None, :] - ba * dt) / (1.0 + sa)
-        dvb = dvb + 0.5 * np.cross(th, dvb)
+        dvb = dvb + 0.5 * _cross_rows(th, dvb)
 
         s2 = np.sin(lat) ** 2
         w2 = 1.0 - earth.WGS84_E2 * s2
         RN = earth.WGS84_A_M / np.sqrt(w2)
         RM = RN * (1.0 - earth.WGS84_E2) / w2
         W = earth.OMEGA_IE_RADPS
-        wie = np.stack((W * np.cos(lat), np.zeros(m), -W * np.sin(lat)), axis=1)
-        wen = np.stack((v[:, 1] / (RN + h), -v[:, 0] / (RM + h), -v[:, 1] * np.tan(lat) / (RN + h)), axis=1)
+        wie = np.empty((m, 3))
+        wie[:, 0], wie[:, 1], wie[:, 2] = W * np.cos(lat), 0.0, -W * np.sin(lat)
+        wen = np.empty((m, 3))
+        wen[:, 0], wen[:, 1], wen[:, 2] = v[:, 1] / (RN + h), -v[:, 0] / (RM + h), -v[:, 1] * np.tan(lat) / (RN + h)
         win = wie + wen
-        g = earth.gravity_mps2(x0.lat, x0.h) + (earth.gravity_mps2(x0.lat, x0.h + 1.0) - earth.gravity_mps2(x0.lat, x0.h)) * (h - x0.h)
+        g0 = earth.gravity_mps2(x0.lat, x0.h)
+        g = g0 + (earth.gravity_mps2(x0.lat, x0.h + 1.0) - g0) * (h - x0.h)
         fn = np.einsum("kij,kj->ki", C, dvb)
-        fn = fn - 0.5 * np.cross(win * dt, fn)
-        v1 = v + fn - np.cross(2 * wie + wen, v) * dt
+        fn = fn - 0.5 * _cross_rows(win * dt, fn)
+        v1 = v + fn - _cross_rows(2 * wie + wen, v) * dt
         v1[:, 2] += g * dt
         vm = 0.5 * (v + v1)
         h1 = h - vm[:, 2] * dt
