@@ -12,6 +12,8 @@ WGS84_F = 1.0 / 298.257223563
 WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
 _B_M = WGS84_A_M * (1.0 - WGS84_F)  # semi-minor axis
 _EP2 = (WGS84_A_M * WGS84_A_M - _B_M * _B_M) / (_B_M * _B_M)  # second eccentricity squared
+_EP2_B = _EP2 * _B_M  # (the leading products of Bowring's formula, folded)
+_E2_A = WGS84_E2 * WGS84_A_M
 
 
 def lla_to_ecef(lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
@@ -29,20 +31,25 @@ def _lla_to_ecef(lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, f
 
 def ecef_to_lla(xyz: np.ndarray | tuple[float, float, float]) -> tuple[float, float, float]:
     """ECEF metres -> geodetic (deg, deg, m): Bowring's closed form + one Newton refinement (< 1e-6 m)."""
-    x, y, z = float(xyz[0]), float(xyz[1]), float(xyz[2])
-    lon = math.atan2(y, x)
+    return _ecef_to_lla(float(xyz[0]), float(xyz[1]), float(xyz[2]))
+
+
+def _ecef_to_lla(x: float, y: float, z: float) -> tuple[float, float, float]:
+    """:func:`ecef_to_lla` of python floats (every published state), the refinement loop unrolled."""
+    a, e2 = WGS84_A_M, WGS84_E2
+    sin, cos, atan2, sqrt = math.sin, math.cos, math.atan2, math.sqrt
+    lon = atan2(y, x)
     p = math.hypot(x, y)
-    b, ep2 = _B_M, _EP2
-    th = math.atan2(z * WGS84_A_M, p * b)
-    st, ct = math.sin(th), math.cos(th)
-    lat = math.atan2(z + ep2 * b * st * st * st, p - WGS84_E2 * WGS84_A_M * ct * ct * ct)
-    for _ in range(2):
-        s = math.sin(lat)
-        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * s * s)
-        lat = math.atan2(z + WGS84_E2 * n * s, p)
-    s, c = math.sin(lat), math.cos(lat)
-    n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * s * s)
-    alt = p / c - n if abs(c) > 1e-3 else z / s - n * (1.0 - WGS84_E2)
+    th = atan2(z * a, p * _B_M)
+    st, ct = sin(th), cos(th)
+    lat = atan2(z + _EP2_B * st * st * st, p - _E2_A * ct * ct * ct)
+    s = sin(lat)
+    lat = atan2(z + e2 * (a / sqrt(1.0 - e2 * s * s)) * s, p)
+    s = sin(lat)
+    lat = atan2(z + e2 * (a / sqrt(1.0 - e2 * s * s)) * s, p)
+    s, c = sin(lat), cos(lat)
+    n = a / sqrt(1.0 - e2 * s * s)
+    alt = p / c - n if abs(c) > 1e-3 else z / s - n * (1.0 - e2)
     return math.degrees(lat), math.degrees(lon), alt
 
 
@@ -76,12 +83,11 @@ class LocalFrame:
 
     def to_lla(self, enu_m: np.ndarray | tuple[float, float, float]) -> tuple[float, float, float]:
         e, n, u = float(enu_m[0]), float(enu_m[1]), float(enu_m[2])
-        r = self._r  # type: ignore[attr-defined]
+        r0, r1, r2 = self._r  # type: ignore[attr-defined]
         o = self._o  # type: ignore[attr-defined]
-        xyz = (o[0] + r[0][0] * e + r[1][0] * n + r[2][0] * u,
-               o[1] + r[0][1] * e + r[1][1] * n + r[2][1] * u,
-               o[2] + r[0][2] * e + r[1][2] * n + r[2][2] * u)
-        return ecef_to_lla(xyz)  # type: ignore[arg-type]
+        return _ecef_to_lla(o[0] + r0[0] * e + r1[0] * n + r2[0] * u,
+                            o[1] + r0[1] * e + r1[1] * n + r2[1] * u,
+                            o[2] + r0[2] * e + r1[2] * n + r2[2] * u)
 
 
 def wrap_pi(a: float) -> float:

@@ -331,9 +331,10 @@ def _plain(v: Any) -> Any:
     if t in _SCALARS:  # exact types first: most values of a message
         return v
     if t is list or t is tuple:
-        if all(type(x) is float for x in v):
-            return list(v)
-        return [_plain(x) for x in v]
+        for x in v:  # (a loop, not all(genexpr): most lists are three floats)
+            if type(x) is not float:
+                return [_plain(x) for x in v]
+        return list(v)
     if t in _FIELD_NAMES or (dataclasses.is_dataclass(v) and not isinstance(v, type)):
         return to_dict(v)
     if isinstance(v, (tuple, list)):
@@ -350,9 +351,18 @@ def to_dict(obj: Any) -> dict[str, Any]:
     return {n: _plain(getattr(obj, n)) for n in _field_names(type(obj))}
 
 
+# json.dumps(obj, separators=(",", ":"), allow_nan=False) builds this encoder anew per call: one, kept
+_COMPACT = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
+
+
+def compact_json(obj: Any) -> bytes:
+    """``obj`` as compact JSON bytes; NaN or infinity is refused (it is not JSON)."""
+    return _COMPACT.encode(obj).encode()
+
+
 def encode(obj: Any) -> bytes:
     """Compact JSON bytes; NaN or infinity is refused (it is not JSON)."""
-    return json.dumps(to_dict(obj), separators=(",", ":"), allow_nan=False).encode()
+    return _COMPACT.encode(to_dict(obj)).encode()
 
 
 def decode(cls: type[T], data: bytes | str) -> T:

@@ -25,7 +25,7 @@ from mcap.writer import CompressionType, Writer
 from navd import __version__
 from navd.config import Config
 from navd.model.samples import TOPIC_TYPES
-from navd.model.schema import encode, schema_bytes, schema_name
+from navd.model.schema import compact_json, encode, schema_bytes, schema_name
 from navd.recording import wall_clock as wc
 
 log = logging.getLogger(__name__)
@@ -178,7 +178,7 @@ class McapRecorder:
                 data = json.dumps(schema, separators=(",", ":"), sort_keys=True).encode()
             # not serialised from a navd dataclass: the reader validates this channel even in a navd file
             cid = self._channel(topic, MessageEncoding.JSON, self._schema_id(schema_name, data), {UNTRUSTED_KEY: "json"})
-        payload = json.dumps(wc.shift_timestamp(obj, self.log_time_offset_ns), separators=(",", ":"), allow_nan=False).encode()
+        payload = compact_json(wc.shift_timestamp(obj, self.log_time_offset_ns))
         self._add(cid, topic, payload, log_time_ns, sequence)
 
     def _add(self, cid: int, topic: str, data: bytes, log_time_ns: int, sequence: int) -> None:

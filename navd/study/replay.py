@@ -52,7 +52,9 @@ from navd.config import Config
 from navd.estimation.calibration.prior import METADATA_NAME, Calibration, metadata_record, prior_from_metadata
 from navd.estimation.engine.loader import make_engine
 from navd.model import pose, topics
-from navd.model.samples import Event, GnssFix, NavState, to_dict
+from navd.model.engine_markers import ADVANCE_SCHEMA
+from navd.model.location import location_from_state, location_schema
+from navd.model.samples import Event, GnssFix, NavState, t_to_ns, to_dict
 from navd.recording.reader import RecordingError, open_recording
 
 log = logging.getLogger(__name__)
@@ -432,10 +434,6 @@ class _OutWriter:
         self.pose_frames = pose.PoseFrames()
 
     def write(self, topic: str, msg: Any) -> None:
-        from navd.model.engine_markers import ADVANCE_SCHEMA
-        from navd.model.location import location_from_state, location_schema
-        from navd.model.samples import t_to_ns
-
         self.seq += 1
         if isinstance(msg, dict):
             t = float(msg["t"])

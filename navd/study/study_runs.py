@@ -124,29 +124,34 @@ def _default_engine(config: Config, name: str) -> Any:
 class _EngineDriver:
     """Pushes samples and advances one engine on the step grid t_k = t0 + k * step_s."""
 
-    def __init__(self, engine: Any, inputs: Inputs, step_s: float) -> None:
+    def __init__(self, engine: Any, inputs: Inputs, step_s: float, times: list[float] | None = None) -> None:
         self.engine = engine
         self.inputs = inputs
         self.step_s = step_s
         self.k = 0
         self.i = 0
+        # the sample times as python floats: step() reads one per sample, numpy scalar indexing costs more
+        self._times = inputs.times.tolist() if times is None else times
 
     def t(self, k: int) -> float:
         return self.inputs.t_start_s + k * self.step_s
 
     def step(self, mask: Outage | None, sink: SolutionArrays) -> None:
         t_next = self.t(self.k + 1)
-        samples, times, is_gnss = self.inputs.samples, self.inputs.times, self.inputs.is_gnss
+        samples, times, is_gnss = self.inputs.samples, self._times, self.inputs.is_gnss
         n = len(samples)
-        while self.i < n and times[self.i] <= t_next:
-            if not (mask is not None and is_gnss[self.i] and mask.contains(float(times[self.i]))):
-                self.engine.push(samples[self.i])
-            self.i += 1
+        i = self.i
+        push = self.engine.push
+        while i < n and times[i] <= t_next:
+            if mask is None or not (is_gnss[i] and mask.contains(times[i])):
+                push(samples[i])
+            i += 1
+        self.i = i
         sink.add(self.engine.advance_to(t_next))
         self.k += 1
 
     def fork(self) -> _EngineDriver:
-        r = _EngineDriver(copy.deepcopy(self.engine), self.inputs, self.step_s)
+        r = _EngineDriver(copy.deepcopy(self.engine), self.inputs, self.step_s, self._times)
         r.k, r.i = self.k, self.i
         return r
 

@@ -107,8 +107,7 @@ class TimeOffsetEstimator:
         fl = self._f
         last = self._last
         if fl is None or last is None:
-            self._f = [f[0], f[1], f[2]]
-            fl = self._f
+            fl = self._f = [f[0], f[1], f[2]]
             dt = 0.0
         else:
             dt = t - last[0]
@@ -118,24 +117,29 @@ class TimeOffsetEstimator:
             fl[0] += k * (f[0] - fl[0])
             fl[1] += k * (f[1] - fl[1])
             fl[2] += k * (f[2] - fl[2])
-        nf = math.sqrt(fl[0] * fl[0] + fl[1] * fl[1] + fl[2] * fl[2])
+        l0, l1, l2 = fl
+        nf = math.sqrt(l0 * l0 + l1 * l1 + l2 * l2)
         if nf < 1.0:  # free fall or garbage: no vertical
             return
-        rate = -(w[0] * fl[0] + w[1] * fl[1] + w[2] * fl[2]) / nf  # about the local down axis
+        rate = -(w[0] * l0 + w[1] * l1 + w[2] * l2) / nf  # about the local down axis
         if last is not None and dt > 0.0:
             self._psi += 0.5 * (rate + last[1]) * dt
         self._last = (t, rate)
-        self._ht.append(t)
+        ht = self._ht
+        ht.append(t)
         self._hpsi.append(self._psi)
-        lim = t - 2.0 * self.range_s - HIST_MARGIN_S - MAX_EPOCH_GAP_S
-        if len(self._ht) > 64 and self._ht[0] < lim:
-            cut = 0
-            while self._ht[cut] < lim:
-                cut += 1
-            del self._ht[:cut]
-            del self._hpsi[:cut]
-        while self._queue and self._queue[0][0] - self.center_s + self.range_s + 0.05 <= t:
-            self._process(self._queue.pop(0))
+        if len(ht) > 64:
+            lim = t - 2.0 * self.range_s - HIST_MARGIN_S - MAX_EPOCH_GAP_S
+            if ht[0] < lim:
+                cut = 1
+                while ht[cut] < lim:
+                    cut += 1
+                del ht[:cut]
+                del self._hpsi[:cut]
+        q = self._queue
+        if q and q[0][0] - self.center_s + self.range_s + 0.05 <= t:
+            while q and q[0][0] - self.center_s + self.range_s + 0.05 <= t:
+                self._process(q.pop(0))
 
     def push_gnss(self, t: float, lat_deg: float, lon_deg: float, vel_ne_mps: tuple[float, float] | None,
                   vel_std_mps: float) -> None:
