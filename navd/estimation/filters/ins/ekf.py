@@ -201,7 +201,8 @@ class InsEkf:
         if dt <= 0.0:
             return
         dth, dv = compensate(self.x, dth_raw, dv_raw, dt)
-        mechanise(self.x, dth, dv, dt)
+        # the DCM of the attitude at the interval start: usually cached already (transition, solution)
+        mechanise(self.x, dth, dv, dt, c_nb=self._rows if self.x.q is self._rows_q else None)
         if self.hold_heading:
             self._clamp_yaw()
         w0, w1, w2 = dth[0] / dt, dth[1] / dt, dth[2] / dt

@@ -13,7 +13,15 @@ import math
 from dataclasses import dataclass, field
 
 from navd.estimation.filters.ins import earth
-from navd.estimation.filters.ins.rotations import Quat, cross, qmul, qnormalize, quat_to_dcm, rotvec_to_quat
+from navd.estimation.filters.ins.rotations import (
+    Mat3,
+    Quat,
+    cross,
+    qmul,
+    qnormalize,
+    quat_to_dcm,
+    rotvec_to_quat,
+)
 
 Vec3 = tuple[float, float, float]
 
@@ -54,8 +62,10 @@ def compensate(x: Nominal, dth: Vec3, dv: Vec3, dt: float) -> tuple[Vec3, Vec3]:
     )
 
 
-def mechanise(x: Nominal, dth: Vec3, dv: Vec3, dt: float, coning: bool = True) -> None:
-    """Advance ``x`` in place by one interval of compensated increments dth (rad), dv (m/s)."""
+def mechanise(x: Nominal, dth: Vec3, dv: Vec3, dt: float, coning: bool = True, c_nb: Mat3 | None = None) -> None:
+    """Advance ``x`` in place by one interval of compensated increments dth (rad), dv (m/s).
+
+    ``c_nb``: the DCM of ``x.q`` if the caller has it (computed here otherwise)."""
     if dt <= 0.0:
         return
     lat, h = x.lat, x.h
@@ -85,7 +95,7 @@ def mechanise(x: Nominal, dth: Vec3, dv: Vec3, dt: float, coning: bool = True) -
 
     # velocity: specific force rotated with the attitude at the interval start,
     # with the half-interval rotation of the navigation frame
-    c = quat_to_dcm(x.q)
+    c = quat_to_dcm(x.q) if c_nb is None else c_nb
     fn = (
         c[0][0] * dvb[0] + c[0][1] * dvb[1] + c[0][2] * dvb[2],
         c[1][0] * dvb[0] + c[1][1] * dvb[1] + c[1][2] * dvb[2],

@@ -126,27 +126,30 @@ class InsUkfCore(InsEkf):
         h = x0.h + X[:, IP + 2]
         v = np.asarray(x0.v)[None, :] - X[:, IV:IV + 3]
         C = _rodrigues_batch(X[:, IA:IA + 3]) @ C0
-        bg = np.asarray(x0.bg)[None, :] + X[:, IBG:IBG + 3]
-        ba = np.asarray(x0.ba)[None, :] + X[:, IBA:IBA + 3]
-        sg = np.asarray(x0.sg)[None, :] + X[:, ISG:ISG + 3]
-        sa = np.asarray(x0.sa)[None, :] + X[:, ISA:ISA + 3]
+        bg0, ba0, sg0, sa0 = np.asarray(x0.bg), np.asarray(x0.ba), np.asarray(x0.sg), np.asarray(x0.sa)
+        bg = bg0[None, :] + X[:, IBG:IBG + 3]
+        ba = ba0[None, :] + X[:, IBA:IBA + 3]
+        sg = sg0[None, :] + X[:, ISG:ISG + 3]
+        sa = sa0[None, :] + X[:, ISA:ISA + 3]
         # the same raw increments, compensated with each point's sensor errors
         # (the accumulated increments are already compensated with the nominal values)
-        raw_th = dth * (1.0 + np.asarray(x0.sg)) + np.asarray(x0.bg) * dt
-        raw_v = dv * (1.0 + np.asarray(x0.sa)) + np.asarray(x0.ba) * dt
+        raw_th = dth * (1.0 + sg0) + bg0 * dt
+        raw_v = dv * (1.0 + sa0) + ba0 * dt
         th = (raw_th[None, :] - bg * dt) / (1.0 + sg)
         dvb = (raw_v[None, :] - ba * dt) / (1.0 + sa)
         dvb = dvb + 0.5 * _cross_rows(th, dvb)
 
-        s2 = np.sin(lat) ** 2
+        sl, cl = np.sin(lat), np.cos(lat)  # (each subexpression once: the same arrays as before)
+        s2 = sl ** 2
         w2 = 1.0 - earth.WGS84_E2 * s2
         RN = earth.WGS84_A_M / np.sqrt(w2)
         RM = RN * (1.0 - earth.WGS84_E2) / w2
+        RNh, RMh = RN + h, RM + h
         W = earth.OMEGA_IE_RADPS
         wie = np.empty((m, 3))
-        wie[:, 0], wie[:, 1], wie[:, 2] = W * np.cos(lat), 0.0, -W * np.sin(lat)
+        wie[:, 0], wie[:, 1], wie[:, 2] = W * cl, 0.0, -W * sl
         wen = np.empty((m, 3))
-        wen[:, 0], wen[:, 1], wen[:, 2] = v[:, 1] / (RN + h), -v[:, 0] / (RM + h), -v[:, 1] * np.tan(lat) / (RN + h)
+        wen[:, 0], wen[:, 1], wen[:, 2] = v[:, 1] / RNh, -v[:, 0] / RMh, -v[:, 1] * np.tan(lat) / RNh
         win = wie + wen
         g0 = earth.gravity_mps2(x0.lat, x0.h)
         g = g0 + (earth.gravity_mps2(x0.lat, x0.h + 1.0) - g0) * (h - x0.h)
@@ -156,8 +159,8 @@ class InsUkfCore(InsEkf):
         v1[:, 2] += g * dt
         vm = 0.5 * (v + v1)
         h1 = h - vm[:, 2] * dt
-        lat1 = lat + vm[:, 0] / (RM + h) * dt
-        lon1 = lon + vm[:, 1] / ((RN + h) * np.cos(lat)) * dt
+        lat1 = lat + vm[:, 0] / RMh * dt
+        lon1 = lon + vm[:, 1] / (RNh * cl) * dt
         C1 = _rodrigues_batch(-win * dt) @ C @ _rodrigues_batch(th)
         # errors relative to the propagated nominal (point 0 is the unperturbed state)
         Y = np.zeros_like(X)
