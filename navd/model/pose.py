@@ -65,17 +65,22 @@ class PoseFrames:
     def __init__(self) -> None:
         self.origin: tuple[float, float, float] | None = None  # lat, lon [deg], alt [m]
         self._o_ecef = (0.0, 0.0, 0.0)
+        self._o_trig = (0.0, 1.0, 0.0, 1.0)  # sin, cos of the origin's lat and lon (once: every state)
 
     def enu_m(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
         """Position in ``world`` (ENU at the origin) [m]."""
         if self.origin is None:
             self.origin = (lat_deg, lon_deg, alt_m)
             self._o_ecef = _ecef(lat_deg, lon_deg, alt_m)
-        lat0, lon0 = math.radians(self.origin[0]), math.radians(self.origin[1])
-        x, y, z = (a - b for a, b in zip(_ecef(lat_deg, lon_deg, alt_m), self._o_ecef, strict=True))
-        e = -math.sin(lon0) * x + math.cos(lon0) * y
-        n = -math.sin(lat0) * math.cos(lon0) * x - math.sin(lat0) * math.sin(lon0) * y + math.cos(lat0) * z
-        u = math.cos(lat0) * math.cos(lon0) * x + math.cos(lat0) * math.sin(lon0) * y + math.sin(lat0) * z
+            lat0, lon0 = math.radians(lat_deg), math.radians(lon_deg)
+            self._o_trig = (math.sin(lat0), math.cos(lat0), math.sin(lon0), math.cos(lon0))
+        sa, ca, so, co = self._o_trig
+        px, py, pz = _ecef(lat_deg, lon_deg, alt_m)
+        ox, oy, oz = self._o_ecef
+        x, y, z = px - ox, py - oy, pz - oz
+        e = -so * x + co * y
+        n = -sa * co * x - sa * so * y + ca * z
+        u = ca * co * x + ca * so * y + sa * z
         return e, n, u
 
     def messages(self, state: NavState) -> list[tuple[str, str, dict[str, Any]]]:
