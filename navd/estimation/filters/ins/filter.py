@@ -25,7 +25,7 @@ from navd.estimation.base import (
     SpeedMeasurement,
     UpdateResult,
 )
-from navd.estimation.filters.ins import aiding, nhc_fast
+from navd.estimation.filters.ins import aiding, earth, nhc_fast
 from navd.estimation.filters.ins.ekf import IA, IBA, IBG, ID, IM, IP, ISO, IV, NX, InsEkf
 from navd.estimation.filters.ins.mechanization import Nominal
 from navd.estimation.filters.ins.params import DEG_TO_RAD, InsParams
@@ -365,8 +365,6 @@ class InsFilter(NavFilter):
     def _check_pull_away(self, dt: float) -> None:
         """Release the standstill holds when the IMU shows the car moving (horizontal acceleration
         or yaw rate, 0.2 s running means) before the engine's standstill detector does."""
-        from navd.estimation.filters.ins import earth
-
         x = self.kf.x
         C = self.kf.dcm()
         a = C @ np.asarray(self.kf.last_f_b)
