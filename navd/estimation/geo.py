@@ -10,35 +10,46 @@ import numpy as np
 WGS84_A_M = 6378137.0
 WGS84_F = 1.0 / 298.257223563
 WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
+_B_M = WGS84_A_M * (1.0 - WGS84_F)  # semi-minor axis
+_EP2 = (WGS84_A_M * WGS84_A_M - _B_M * _B_M) / (_B_M * _B_M)  # second eccentricity squared
+_EP2_B = _EP2 * _B_M  # (the leading products of Bowring's formula, folded)
+_E2_A = WGS84_E2 * WGS84_A_M
 
 
 def lla_to_ecef(lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
     """Geodetic (deg, deg, m above ellipsoid) -> ECEF metres."""
+    return np.array(_lla_to_ecef(lat_deg, lon_deg, alt_m))
+
+
+def _lla_to_ecef(lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
+    """:func:`lla_to_ecef` as python floats (the per-step solution path)."""
     lat, lon = math.radians(lat_deg), math.radians(lon_deg)
     s, c = math.sin(lat), math.cos(lat)
     n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * s * s)
-    return np.array(
-        [(n + alt_m) * c * math.cos(lon), (n + alt_m) * c * math.sin(lon), (n * (1.0 - WGS84_E2) + alt_m) * s]
-    )
+    return (n + alt_m) * c * math.cos(lon), (n + alt_m) * c * math.sin(lon), (n * (1.0 - WGS84_E2) + alt_m) * s
 
 
 def ecef_to_lla(xyz: np.ndarray | tuple[float, float, float]) -> tuple[float, float, float]:
     """ECEF metres -> geodetic (deg, deg, m): Bowring's closed form + one Newton refinement (< 1e-6 m)."""
-    x, y, z = float(xyz[0]), float(xyz[1]), float(xyz[2])
-    lon = math.atan2(y, x)
+    return _ecef_to_lla(float(xyz[0]), float(xyz[1]), float(xyz[2]))
+
+
+def _ecef_to_lla(x: float, y: float, z: float) -> tuple[float, float, float]:
+    """:func:`ecef_to_lla` of python floats (every published state), the refinement loop unrolled."""
+    a, e2 = WGS84_A_M, WGS84_E2
+    sin, cos, atan2, sqrt = math.sin, math.cos, math.atan2, math.sqrt
+    lon = atan2(y, x)
     p = math.hypot(x, y)
-    b = WGS84_A_M * (1.0 - WGS84_F)
-    ep2 = (WGS84_A_M * WGS84_A_M - b * b) / (b * b)
-    th = math.atan2(z * WGS84_A_M, p * b)
-    st, ct = math.sin(th), math.cos(th)
-    lat = math.atan2(z + ep2 * b * st * st * st, p - WGS84_E2 * WGS84_A_M * ct * ct * ct)
-    for _ in range(2):
-        s = math.sin(lat)
-        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * s * s)
-        lat = math.atan2(z + WGS84_E2 * n * s, p)
-    s, c = math.sin(lat), math.cos(lat)
-    n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * s * s)
-    alt = p / c - n if abs(c) > 1e-3 else z / s - n * (1.0 - WGS84_E2)
+    th = atan2(z * a, p * _B_M)
+    st, ct = sin(th), cos(th)
+    lat = atan2(z + _EP2_B * st * st * st, p - _E2_A * ct * ct * ct)
+    s = sin(lat)
+    lat = atan2(z + e2 * (a / sqrt(1.0 - e2 * s * s)) * s, p)
+    s = sin(lat)
+    lat = atan2(z + e2 * (a / sqrt(1.0 - e2 * s * s)) * s, p)
+    s, c = sin(lat), cos(lat)
+    n = a / sqrt(1.0 - e2 * s * s)
+    alt = p / c - n if abs(c) > 1e-3 else z / s - n * (1.0 - e2)
     return math.degrees(lat), math.degrees(lon), alt
 
 
@@ -63,20 +74,20 @@ class LocalFrame:
         return np.array(self._r)  # type: ignore[attr-defined]
 
     def to_enu(self, lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
-        x = lla_to_ecef(lat_deg, lon_deg, alt_m)
-        o = self._o  # type: ignore[attr-defined]
-        d = (x[0] - o[0], x[1] - o[1], x[2] - o[2])
-        r = self._r  # type: ignore[attr-defined]
-        return np.array([r[i][0] * d[0] + r[i][1] * d[1] + r[i][2] * d[2] for i in range(3)])
+        x0, x1, x2 = _lla_to_ecef(lat_deg, lon_deg, alt_m)
+        o0, o1, o2 = self._o  # type: ignore[attr-defined]
+        d0, d1, d2 = x0 - o0, x1 - o1, x2 - o2
+        r0, r1, r2 = self._r  # type: ignore[attr-defined]
+        return np.array((r0[0] * d0 + r0[1] * d1 + r0[2] * d2, r1[0] * d0 + r1[1] * d1 + r1[2] * d2,
+                         r2[0] * d0 + r2[1] * d1 + r2[2] * d2))
 
     def to_lla(self, enu_m: np.ndarray | tuple[float, float, float]) -> tuple[float, float, float]:
         e, n, u = float(enu_m[0]), float(enu_m[1]), float(enu_m[2])
-        r = self._r  # type: ignore[attr-defined]
+        r0, r1, r2 = self._r  # type: ignore[attr-defined]
         o = self._o  # type: ignore[attr-defined]
-        xyz = (o[0] + r[0][0] * e + r[1][0] * n + r[2][0] * u,
-               o[1] + r[0][1] * e + r[1][1] * n + r[2][1] * u,
-               o[2] + r[0][2] * e + r[1][2] * n + r[2][2] * u)
-        return ecef_to_lla(xyz)  # type: ignore[arg-type]
+        return _ecef_to_lla(o[0] + r0[0] * e + r1[0] * n + r2[0] * u,
+                            o[1] + r0[1] * e + r1[1] * n + r2[1] * u,
+                            o[2] + r0[2] * e + r1[2] * n + r2[2] * u)
 
 
 def wrap_pi(a: float) -> float:

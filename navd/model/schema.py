@@ -332,9 +332,10 @@ def _plain(v: Any) -> Any:
     if t in _SCALARS:  # exact types first: most values of a message
         return v
     if t is list or t is tuple:
-        if all(type(x) is float for x in v):
-            return list(v)
-        return [_plain(x) for x in v]
+        for x in v:  # (a loop, not all(genexpr): most lists are three floats)
+            if type(x) is not float:
+                return [_plain(x) for x in v]
+        return list(v)
     if t in _FIELD_NAMES or (dataclasses.is_dataclass(v) and not isinstance(v, type)):
         return to_dict(v)
     if isinstance(v, (tuple, list)):

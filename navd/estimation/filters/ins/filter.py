@@ -25,7 +25,7 @@ from navd.estimation.base import (
     SpeedMeasurement,
     UpdateResult,
 )
-from navd.estimation.filters.ins import aiding, nhc_fast
+from navd.estimation.filters.ins import aiding, earth, nhc_fast
 from navd.estimation.filters.ins.ekf import IA, IBA, IBG, ID, IL, IM, IP, ISO, IV, NX, InsEkf
 from navd.estimation.filters.ins.mechanization import Nominal
 from navd.estimation.filters.ins.params import DEG_TO_RAD, InsParams
@@ -136,9 +136,7 @@ class InsFilter(NavFilter):
         if dt <= 0.0 or not self.initialized:
             self.t = float(step.t)
             return
-        dth = step.dtheta_rad
-        dv = step.dv_mps
-        self.kf.predict((float(dth[0]), float(dth[1]), float(dth[2])), (float(dv[0]), float(dv[1]), float(dv[2])), dt)
+        self.kf.predict(tuple(step.dtheta_rad.tolist()), tuple(step.dv_mps.tolist()), dt)  # python floats
         self.t = float(step.t)
         x = self.kf.x
         self._vhist.add(self.t, x.v)
@@ -384,8 +382,6 @@ class InsFilter(NavFilter):
     def _check_pull_away(self, dt: float) -> None:
         """Release the standstill holds when the IMU shows the car moving (horizontal acceleration
         or yaw rate, 0.2 s running means) before the engine's standstill detector does."""
-        from navd.estimation.filters.ins import earth
-
         x = self.kf.x
         C = self.kf.dcm()
         a = C @ np.asarray(self.kf.last_f_b)
