@@ -8,12 +8,14 @@ without it (IMU + GNSS only).  Max horizontal error per outage, m:
 ==================  =======================  =========================
 run                 ins                      baseline
 ==================  =======================  =========================
-with OBD speed      3.94, 3.58, 4.40         102.75, 53.30, 58.95
-IMU only            85.11, 49.43, 11.47      104.66, 53.84, 58.95
+with OBD speed      3.02, 3.94, 2.84         102.75, 53.30, 58.95
+IMU only            4.39, 11.47, 6.83        104.66, 53.84, 58.95
 ==================  =======================  =========================
 
-With GNSS the ``ins`` horizontal RMSE over those windows is 1.69, 0.75, 1.53 m (OBD run); the
-720 s window holds the drive's worst GPS-only fix (68 m off at 725 s).
+With GNSS the ``ins`` horizontal RMSE over those windows is 1.78, 0.67, 1.25 m (OBD run); the
+720 s window holds the drive's worst GPS-only fix (68 m off at 725 s).  (Until the 10 Hz adaptive
+vibration gate, the start gyro bias std and the wheel epoch std of branch kingston: OBD 3.94, 3.58,
+4.40 and IMU only 85.11, 49.43, 11.47 m.)
 """
 
 from __future__ import annotations
@@ -130,10 +132,32 @@ def test_short_outage_study(mcap_16min: Path) -> None:
             got[(run, f)] = [c.metrics.pos_max_m for c in r.cases]
             if (run, f) == ("obd", "ins"):
                 with_gnss = [c.with_gnss.pos_rmse_m for c in r.cases]
-                assert max(with_gnss) < 3.0, with_gnss  # measured 1.69, 0.75, 1.53
+                assert max(with_gnss) < 3.0, with_gnss  # measured 1.78, 0.67, 1.25
     rms = {k: math.sqrt(sum(x * x for x in v) / len(v)) for k, v in got.items()}
-    assert rms[("obd", "ins")] < 6.0, got  # measured 3.99
-    assert rms[("imu", "ins")] < 75.0, got  # measured 57.3 (see the module doc: what limits it)
+    assert rms[("obd", "ins")] < 5.0, got  # measured 3.30 (3.99 before)
+    assert rms[("imu", "ins")] < 15.0, got  # measured 8.11 (57.3 before the 10 Hz vibration gate)
     for run in ("obd", "imu"):
         assert all(a < b for a, b in zip(got[(run, "ins")], got[(run, "baseline")], strict=True)), got
     assert rms[("obd", "ins")] < rms[("imu", "ins")]  # the OBD speed helps
+
+
+def test_no_jump_at_the_coasting_fixes(mcap_16min: Path) -> None:
+    """763-769 s: the receiver coasts (reports 35-67 m, is 8-33 m off, with a frozen velocity).  The
+    supervisor used to reset the INS to those fixes (velocity lock-out): the published error jumped by
+    24 m at 770 s and the main-run RMSE was 2.9 m.  Measured now: largest step 0.26 m, RMSE 1.5 m
+    (raw GPS fixes over the same 16 min: 3.79 m)."""
+    from navd.analysis.metrics import interpolate
+
+    inp = load_inputs(mcap_16min)
+    r = run_filter("ins", inp, [])
+    assert r.error is None and r.main is not None
+    m = r.main.window(inp.t_start_s + 755.0, inp.t_start_s + 780.0)
+    ref, valid = interpolate(inp.reference, m.t_s)
+    d = m.en_m[valid] - ref.en_m[valid]
+    steps = np.hypot(*np.diff(d, axis=0).T)
+    assert steps.max() < 2.0, steps.max()  # measured 0.26 m (24.3 m before)
+    assert np.hypot(*d.T).max() < 5.0  # measured 1.6 m (27 m before)
+    full = r.main.window(inp.t_start_s, inp.t_end_s)
+    ref, valid = interpolate(inp.reference, full.t_s)
+    rmse = float(np.sqrt(np.mean(np.sum((full.en_m[valid] - ref.en_m[valid]) ** 2, axis=1))))
+    assert rmse < 2.5, rmse  # measured 1.5 m

@@ -64,6 +64,40 @@ _FLAG_DETAIL = {
 }
 
 
+def standstill_bias_std(noise_std_radps: float) -> float:
+    """Error of a gyro bias taken as the mean rate over a standstill window (rad/s).
+
+    The window's white noise (its std of the mean) and the Earth rate the mean holds: at rest a
+    gyro reads its bias plus Earth's rotation, 15 deg/h, whose horizontal part points north, in a
+    direction the body frame does not know before the heading is; it is not removed, so all of it
+    counts as error.  A MEMS bias dwarfs it; a tactical IMU's (the HG1700: 1 deg/h) does not, and
+    a start std of twice the bias instability (2 deg/h) held a 10 deg/h error as known (Kingston:
+    -13.7 deg/h on the forward axis at the start, still -13.2 deg/h 150 s later)."""
+    from navd.estimation.filters.ins.earth import OMEGA_IE_RADPS
+
+    return math.hypot(noise_std_radps, OMEGA_IE_RADPS)
+
+
+WHEEL_EPOCH_MAX_GAP_S = 2.0  # the speed change between wheel samples further apart says nothing of the rate
+
+
+def wheel_epoch_std_mps(prev: tuple[float, float] | None, t: float, speed_mps: float) -> float:
+    """Speed std of a wheel/vehicle speed sample whose epoch within its sampling interval is not known.
+
+    A slow source (OBD-II polled at 1 Hz, a logger that writes once a second) stamps a value that the
+    ECU formed somewhere in the interval before or after the stamp: with the epoch uniform over the
+    interval T, its std is T/sqrt(12), and while the car accelerates at a the speed is wrong by a
+    times that.  ``a`` from this sample and the previous one.  For CAN wheel speeds (10-100 Hz)
+    this is millimetres per second; for Kingston's 1 Hz OBD speed, braking at 1.5 m/s^2, 0.43 m/s
+    (its stamps lead the reference speed by about half a second)."""
+    if prev is None:
+        return 0.0
+    dt = t - prev[0]
+    if not (0.0 < dt <= WHEEL_EPOCH_MAX_GAP_S):
+        return 0.0
+    return abs(speed_mps - prev[1]) / dt * (dt / math.sqrt(12.0))
+
+
 class Supervisor:
     def __init__(self, config: Any, filter_name: str, rate_hz: float, noise: ImuNoise, lever: np.ndarray,
                  aligner: Aligner, outbox: Outbox, counters: dict[str, int]) -> None:
@@ -95,6 +129,7 @@ class Supervisor:
         self.gnss_lost = False
         self.n_vel_rejected = 0
         self.t_last_wheel = -math.inf
+        self._prev_wheel: tuple[float, float] | None = None  # (t, speed) of the previous wheel sample
         # saved biases (calibration.prior.bias_prior, in the filter's frame, set by the engine): the filter's
         # start values when no standstill measured the gyro bias
         self.bias_prior: Callable[[], tuple[np.ndarray, np.ndarray, float] | None] | None = None
@@ -198,7 +233,11 @@ class Supervisor:
                     pos_rejected = True
         self._filter_events(meas.t)
         vel_rej = any((not r.accepted) and r.kind in ("gnss.vel", "gnss.speed") for r in results)
-        self.n_vel_rejected = self.n_vel_rejected + 1 if vel_rej else 0
+        if not vel_rej:
+            self.n_vel_rejected = 0
+        elif self._fit_to_reset(meas):
+            self.n_vel_rejected += 1
+        # (a rejected velocity of a fix that reports itself poor is no evidence of a lock-out: count kept)
         if self.n_vel_rejected >= self.fu.reset_after_rejected_fixes:
             n = self.n_vel_rejected
             self._reset_to_gnss(meas, f"velocity rejected at {n} consecutive fixes", None)
@@ -276,9 +315,21 @@ class Supervisor:
                 fu.glitch_radius_m, 3.0 * (meas.t - self.glitch_prev.t) * (self.aligner.speed + 5.0)):
             reason = f"jump of {dist:.1f} m beyond the glitch radius, confirmed by two fixes"
         self.glitch_prev = meas if glitch else None
-        if reason:
+        if reason and self._fit_to_reset(meas):
             self._reset_to_gnss(meas, reason, {"distance_m": dist})
             self.glitch_prev = None
+
+    def _fit_to_reset(self, meas: GnssMeasurement) -> bool:
+        """A fix the filter may be reset to: its own horizontal std (per axis) within the glitch radius.
+
+        A reset replaces the state by the fix.  A receiver that reports a std beyond the radius the
+        supervisor takes as the largest believable state error (a coasting or multipath solution:
+        Kingston's urban fixes at 763-769 s report 35-67 m and are 8-33 m off, with a stale velocity)
+        would make the reset itself a jump of that size, and the next good fix another one back; its
+        rejected velocity or position is therefore no evidence that the filter is locked out.  Such
+        fixes still reach the filter with their large std (little weight)."""
+        r = self.fu.glitch_radius_m
+        return r <= 0.0 or float(meas.pos_std_enu_m[0]) <= r
 
     def _reset_to_gnss(self, meas: GnssMeasurement, reason: str, data: dict[str, Any] | None) -> None:
         assert self.filter is not None
@@ -315,6 +366,7 @@ class Supervisor:
         if not math.isfinite(pos[2]):
             pos[2] = 0.0
         bg, ba, bg_std = np.array(al.gyro_bias, float), np.zeros(3), None
+        bg_meas_std = standstill_bias_std(al.gyro_bias_noise_std) if np.any(bg != 0.0) else None
         saved = self.bias_prior() if self.bias_prior is not None else None
         if saved is not None:
             ba = saved[1]
@@ -324,7 +376,7 @@ class Supervisor:
             t=meas.t, roll_rad=al.roll, pitch_rad=al.pitch, heading_rad=psi, heading_std_rad=psi_std,
             pos_enu_m=pos, pos_std_m=float(meas.pos_std_enu_m[0]), vel_enu_mps=vel, vel_std_mps=meas.vel_std_mps,
             gyro_bias_radps=bg, accel_bias_mps2=ba, static_f_mps2=np.array(al.static_f, float),
-            gyro_bias_std_radps=bg_std,
+            gyro_bias_std_radps=bg_std, gyro_bias_meas_std_radps=bg_meas_std,
         )
         flt.initialize(init)
         flt.set_stationary(meas.t, self.stationary)
@@ -348,12 +400,14 @@ class Supervisor:
             self.counters["bad_sample"] += 1
             return
         self.zvu.push_wheel_speed(float(ws.t), float(spd))
+        prev, self._prev_wheel = self._prev_wheel, (float(ws.t), float(spd))
         if self.filter is None or not self.fu.use_wheel_speed or self.stationary:
             return
         if ws.t - self.t_last_wheel < self.fu.wheel_period_s:
             return
         self.t_last_wheel = float(ws.t)
         std = self.fu.wheel_std_mps if ws.speed_std_mps is None else max(ws.speed_std_mps, self.fu.wheel_std_mps)
+        std = math.hypot(std, wheel_epoch_std_mps(prev, float(ws.t), float(spd)))
         r = self.filter.update_speed(SpeedMeasurement(float(ws.t), float(spd), std,
                                                       self.fu.wheel_gate_sigma))
         self._note(r, float(ws.t))
