@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from navd.estimation.filters.ins import aiding, nhc_fast
-from navd.estimation.filters.ins.ekf import NX, InsEkf, _inv_small
+from navd.estimation.filters.ins.ekf import IL, ILX, NX, InsEkf, _inv_small
 from navd.estimation.filters.ins.mechanization import Nominal
 from navd.estimation.filters.ins.params import InsParams
 from navd.estimation.filters.ins.rotations import euler_to_quat
@@ -27,6 +27,7 @@ def _random_ekf(rng: np.random.Generator, estimate_mounting: bool) -> InsEkf:
     r, pi, y = rng.normal(0, 0.1), rng.normal(0, 0.1), rng.uniform(-math.pi, math.pi)
     x = Nominal(lat=0.7, lon=-1.8, h=100.0, v=tuple(rng.normal(0, 10.0, 3)), q=euler_to_quat(r, pi, y))
     x.mount = list(rng.normal(0, 0.03, 2))
+    x.lever_z, x.lever_x = rng.normal(0, 0.5), rng.normal(0, 1.5)  # the estimated lever-arm parts
     kf.initialize(x, kf.default_sigmas(1.0, 0.1, 0.02, 0.1))
     kf.last_omega_b = tuple(rng.normal(0, 0.3, 3))
     return kf
@@ -44,6 +45,25 @@ def test_fast_nhc_is_aiding_nhc(estimate_mounting: bool) -> None:
         for a, b in zip(ref, got, strict=True):
             assert a.shape == b.shape
             np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12)
+
+
+def test_lever_arm_columns_are_the_derivative_of_the_vehicle_velocity() -> None:
+    """The NHC / odometer Jacobian columns of the estimated lever-arm parts (down IL, forward ILX) are
+    -d v_v / d(estimate) (error = true - estimate): a central difference of the model."""
+    rng = np.random.default_rng(11)
+    for _ in range(10):
+        kf = _random_ekf(rng, True)
+        _, J = aiding.vehicle_velocity(kf)
+        for col, name in ((IL, "lever_z"), (ILX, "lever_x")):
+            x0 = getattr(kf.x, name)
+            h = 1e-4
+            setattr(kf.x, name, x0 + h)
+            vp, _ = aiding.vehicle_velocity(kf)
+            setattr(kf.x, name, x0 - h)
+            vm, _ = aiding.vehicle_velocity(kf)
+            setattr(kf.x, name, x0)
+            np.testing.assert_allclose(J[:, col], -(vp - vm) / (2 * h), rtol=1e-7, atol=1e-9)
+        assert abs(J[1, ILX]) > 0.0  # the lateral row sees the forward lever (yaw rate x offset)
 
 
 def test_small_inverse() -> None:

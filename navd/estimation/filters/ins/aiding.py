@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from navd.estimation.filters.ins import earth
-from navd.estimation.filters.ins.ekf import IA, IBG, IL, IM, IP, ISG, ISO, IV, NX, InsEkf, skew
+from navd.estimation.filters.ins.ekf import IA, IBG, IL, ILX, IM, IP, ISG, ISO, IV, NX, InsEkf, skew
 from navd.estimation.filters.ins.mechanization import Vec3
 
 
@@ -74,7 +74,7 @@ def vehicle_velocity(f: InsEkf) -> tuple[np.ndarray, np.ndarray]:
     C = f.dcm()
     Cbn = C.T
     v_n = np.asarray(x.v)
-    lo = np.asarray(f.p.odo_lever_arm_m) + np.array((0.0, 0.0, x.lever_z))
+    lo = np.asarray(f.p.odo_lever_arm_m) + np.array((x.lever_x, 0.0, x.lever_z))
     w = np.asarray(f.last_omega_b)
     v_b = Cbn @ v_n + np.cross(w, lo)
     Cvb = mount_dcm(x.mount[0], x.mount[1])
@@ -86,6 +86,7 @@ def vehicle_velocity(f: InsEkf) -> tuple[np.ndarray, np.ndarray]:
     Jb[:, IBG:IBG + 3] = -L
     Jb[:, ISG:ISG + 3] = -L * w
     Jb[:, IL] = (-w[1], w[0], 0.0)  # -(w x e_z): the lever's down part (true - estimate)
+    Jb[:, ILX] = (0.0, -w[2], w[1])  # -(w x e_x): its forward part
     J = Cvb @ Jb
     if f.p.estimate_mounting:
         Jm = -skew(v_v)

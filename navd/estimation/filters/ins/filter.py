@@ -26,7 +26,7 @@ from navd.estimation.base import (
     UpdateResult,
 )
 from navd.estimation.filters.ins import aiding, nhc_fast
-from navd.estimation.filters.ins.ekf import IA, IBA, IBG, ID, IL, IM, IP, ISO, IV, NX, InsEkf
+from navd.estimation.filters.ins.ekf import IA, IBA, IBG, ID, IL, ILX, IM, IP, ISO, IV, NX, InsEkf
 from navd.estimation.filters.ins.mechanization import Nominal
 from navd.estimation.filters.ins.params import DEG_TO_RAD, InsParams
 from navd.estimation.filters.ins.rotations import (
@@ -606,6 +606,8 @@ class InsFilter(NavFilter):
             "gnss_vel_delay_std_s": math.sqrt(max(d[ID], 0.0)),
             "nhc_lever_z_m": x.lever_z,
             "nhc_lever_z_std_m": math.sqrt(max(d[IL], 0.0)),
+            "nhc_lever_x_m": x.lever_x,
+            "nhc_lever_x_std_m": math.sqrt(max(d[ILX], 0.0)),
         }
 
     def diagnostics(self) -> dict[str, Any]:

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from navd.estimation.filters.ins.ekf import IA, IBG, IL, IM, ISG, IV, NX, InsEkf
+from navd.estimation.filters.ins.ekf import IA, IBG, IL, ILX, IM, ISG, IV, NX, InsEkf
 
 Rows3 = tuple[tuple[float, float, float], ...]
 
@@ -38,6 +38,7 @@ def nhc(f: InsEkf, cvb: Rows3, sigma: float, sigma_vert: float | None = None) ->
     (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = f.dcm_rows()  # C_nb
     vn, ve, vd = x.v
     lx, ly, lz = f.p.odo_lever_arm_m
+    lx += x.lever_x
     lz += x.lever_z
     w0, w1, w2 = f.last_omega_b
     # v_b = C_bn v_n + w x l
@@ -62,6 +63,7 @@ def nhc(f: InsEkf, cvb: Rows3, sigma: float, sigma_vert: float | None = None) ->
             Hf[o + IBG + j] = g
             Hf[o + ISG + j] = g * (w0, w1, w2)[j]
         Hf[o + IL] = -m[0] * w1 + m[1] * w0  # -(w x e_z) through C_vb
+        Hf[o + ILX] = -m[1] * w2 + m[2] * w1  # -(w x e_x)
     if f.p.estimate_mounting:
         # -[v_v x], columns pitch and yaw, rows lateral and vertical
         Hf[IM], Hf[IM + 1] = 0.0, v_v[0]

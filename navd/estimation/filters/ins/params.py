@@ -54,6 +54,11 @@ class InsParams(FilterParams):
     # rolls and pitches about, so it moves sideways with the roll rate; NHC holds at the road, not at
     # the IMU (0: not estimated)
     nhc_lever_z_std_m: float = 0.5
+    # prior std of the forward offset between the IMU and that point (error state ekf.ILX, added to
+    # odo_lever_arm_m[0]): NHC holds at the rear (unsteered) axle, and a point a distance d ahead of it
+    # moves sideways with yaw rate x d in a turn (0.45 m/s at 0.3 rad/s and 1.5 m). A car's IMU sits
+    # anywhere from behind the rear axle to the dashboard (0: not estimated)
+    nhc_lever_x_std_m: float = 2.0
     antenna_lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # IMU -> antenna (FRD)
     gnss_pos_sigma_floor_m: float = 0.3
     gnss_vel_sigma_floor_mps: float = 0.1
