@@ -74,9 +74,13 @@ def vehicle_velocity(f: InsEkf) -> tuple[np.ndarray, np.ndarray]:
     C = f.dcm()
     Cbn = C.T
     v_n = np.asarray(x.v)
-    lo = np.asarray(f.p.odo_lever_arm_m) + np.array((x.lever_x, 0.0, x.lever_z))
+    lo = np.asarray(f.p.odo_lever_arm_m) + np.array((0.0, 0.0, x.lever_z))
     w = np.asarray(f.last_omega_b)
     v_b = Cbn @ v_n + np.cross(w, lo)
+    # the estimated forward part acts in yaw only: the axle turns with the body, but it does not pitch with it
+    # (the body pitches on its suspension about a point between the axles, not about the rear axle)
+    lx = x.lever_x
+    v_b[1] += w[2] * lx
     Cvb = mount_dcm(x.mount[0], x.mount[1])
     v_v = Cvb @ v_b
     Jb = np.zeros((3, NX))
@@ -86,7 +90,9 @@ def vehicle_velocity(f: InsEkf) -> tuple[np.ndarray, np.ndarray]:
     Jb[:, IBG:IBG + 3] = -L
     Jb[:, ISG:ISG + 3] = -L * w
     Jb[:, IL] = (-w[1], w[0], 0.0)  # -(w x e_z): the lever's down part (true - estimate)
-    Jb[:, ILX] = (0.0, -w[2], w[1])  # -(w x e_x): its forward part
+    Jb[1, IBG + 2] += lx
+    Jb[1, ISG + 2] += lx * w[2]
+    Jb[1, ILX] = -w[2]  # its forward part, lateral row only (yaw rate x offset)
     J = Cvb @ Jb
     if f.p.estimate_mounting:
         Jm = -skew(v_v)

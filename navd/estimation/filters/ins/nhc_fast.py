@@ -38,18 +38,18 @@ def nhc(f: InsEkf, cvb: Rows3, sigma: float, sigma_vert: float | None = None) ->
     (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = f.dcm_rows()  # C_nb
     vn, ve, vd = x.v
     lx, ly, lz = f.p.odo_lever_arm_m
-    lx += x.lever_x
     lz += x.lever_z
+    lxe = x.lever_x  # the estimated forward part: lateral only (yaw rate x offset), see aiding.vehicle_velocity
     w0, w1, w2 = f.last_omega_b
     # v_b = C_bn v_n + w x l
     vb0 = c00 * vn + c10 * ve + c20 * vd + (w1 * lz - w2 * ly)
-    vb1 = c01 * vn + c11 * ve + c21 * vd + (w2 * lx - w0 * lz)
+    vb1 = c01 * vn + c11 * ve + c21 * vd + (w2 * (lx + lxe) - w0 * lz)
     vb2 = c02 * vn + c12 * ve + c22 * vd + (w0 * ly - w1 * lx)
     # Jacobian blocks in the body frame: dv_b/d(v, phi, bg, sg)
     bv = ((c00, c10, c20), (c01, c11, c21), (c02, c12, c22))  # C_bn
     # -C_bn [v_n x]
     ba = tuple((-(r[1] * vd - r[2] * ve), -(r[2] * vn - r[0] * vd), -(r[0] * ve - r[1] * vn)) for r in bv)
-    bg = ((0.0, lz, -ly), (-lz, 0.0, lx), (ly, -lx, 0.0))  # -[l x]
+    bg = ((0.0, lz, -ly), (-lz, 0.0, lx + lxe), (ly, -lx, 0.0))  # -[l x] (lxe in the lateral row only)
     m0, m1, m2 = cvb
     v_v = [m[0] * vb0 + m[1] * vb1 + m[2] * vb2 for m in (m0, m1, m2)]
     H = np.zeros((2, NX))
@@ -63,7 +63,7 @@ def nhc(f: InsEkf, cvb: Rows3, sigma: float, sigma_vert: float | None = None) ->
             Hf[o + IBG + j] = g
             Hf[o + ISG + j] = g * (w0, w1, w2)[j]
         Hf[o + IL] = -m[0] * w1 + m[1] * w0  # -(w x e_z) through C_vb
-        Hf[o + ILX] = -m[1] * w2 + m[2] * w1  # -(w x e_x)
+        Hf[o + ILX] = -m[1] * w2  # lateral body row only
     if f.p.estimate_mounting:
         # -[v_v x], columns pitch and yaw, rows lateral and vertical
         Hf[IM], Hf[IM + 1] = 0.0, v_v[0]
