@@ -42,7 +42,8 @@ FULL = Calibration(
     mounting_rpy_deg=(179.68, -6.55, 185.49), base_mounting_rpy_deg=(180.0, 0.0, 180.0),
     time_offset_s=-0.2125, time_offset_std_s=0.047, gnss_vel_delay_s=0.011, gnss_vel_delay_std_s=0.058,
     odo_scale=1.002, gyro_bias_radps=(0.00126, -0.00168, -0.00435), accel_bias_mps2=(0.0095, -0.0042, -0.109),
-    gyro_bias_std_radps=1.1e-4, filter="ins", source="navd run, stopped 2026-12-22T07:00:00Z")
+    gyro_bias_std_radps=1.1e-4, nhc_lever_forward_m=0.12, nhc_lever_forward_std_m=0.04, nhc_lever_down_m=0.65,
+    nhc_lever_down_std_m=0.03, filter="ins", source="navd run, stopped 2026-12-22T07:00:00Z")
 
 
 # ---------------------------------------------------------------------- the file
@@ -145,7 +146,13 @@ def test_apply_prior_uses_only_what_still_fits_the_configuration() -> None:
     out, notes = apply_prior(cfg, FULL)
     assert out.imu.mounting_rpy_deg == list(FULL.mounting_rpy_deg)
     assert out.imu.time_offset_s == FULL.time_offset_s and out.ins.gnss_vel_delay_s == FULL.gnss_vel_delay_s
-    assert len(notes) == 3
+    assert len(notes) == 5
+    # the learned IMU -> rear-axle lever arm: the start value of the INS's, with its std inflated and floored
+    assert out.ins.odo_lever_arm_m == [0.12, float(cfg.ins.odo_lever_arm_m[1]), 0.65]
+    assert out.ins.nhc_lever_forward_std_m == pytest.approx(0.12) and out.ins.nhc_lever_down_std_m == pytest.approx(0.09)
+    unestimated = dataclasses.replace(cfg, ins=dataclasses.replace(cfg.ins, nhc_lever_forward_std_m=0.0))
+    out, _ = apply_prior(unestimated, FULL)  # not estimated now: the configured forward lever stays
+    assert out.ins.odo_lever_arm_m[0] == float(cfg.ins.odo_lever_arm_m[0]) and out.ins.odo_lever_arm_m[2] == 0.65
     moved = dataclasses.replace(cfg, imu=dataclasses.replace(cfg.imu, mounting_rpy_deg=[0.0, 0.0, 90.0]))
     out, notes = apply_prior(moved, FULL)  # the IMU was re-mounted since: its saved mounting is someone else's
     assert out.imu.mounting_rpy_deg == [0.0, 0.0, 90.0] and any("changed" in n for n in notes)
@@ -214,6 +221,23 @@ def test_engine_keeps_a_prior_that_agrees_with_the_drive() -> None:
     # 25 s do not make the time offset ready: what was saved is carried to the next save
     assert cal is not None and cal.time_offset_s == -0.2 and cal.time_offset_std_s == 0.05
     assert again.cfg.imu.time_offset_s == -0.2  # and it was applied from the first sample
+    assert learned.nhc_lever_forward_m is None  # 25 s: the mounting (and so the lever arm) not learned yet
+
+
+def test_the_learned_lever_arm_is_saved_and_starts_the_next_run() -> None:
+    """The IMU -> rear-axle lever arm the INS learns (configured + its states) goes into the calibration
+    and is the next start's [ins] odo_lever_arm_m, its std inflated but far below the first start's."""
+    first = Engine(_config(), "ins")
+    _feed(first, _samples(60.0, 240.0))
+    cal = first.calibration()
+    assert cal is not None and cal.nhc_lever_forward_m is not None and cal.nhc_lever_down_m is not None
+    cfg = _config().ins
+    assert cal.nhc_lever_forward_std_m is not None and 0.0 < cal.nhc_lever_forward_std_m < cfg.nhc_lever_forward_std_m / 4
+    assert cal.nhc_lever_down_std_m is not None and 0.0 < cal.nhc_lever_down_std_m < cfg.nhc_lever_down_std_m / 4
+    again = Engine(_config(), "ins", prior=cal)
+    assert again.cfg.ins.odo_lever_arm_m[0] == cal.nhc_lever_forward_m
+    assert again.cfg.ins.odo_lever_arm_m[2] == cal.nhc_lever_down_m
+    assert again.cfg.ins.nhc_lever_forward_std_m < cfg.nhc_lever_forward_std_m
 
 
 def test_saved_biases_start_the_ins_in_the_mounting_of_the_moment() -> None:

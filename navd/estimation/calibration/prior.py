@@ -9,7 +9,8 @@ How a prior is used (:func:`apply_prior`): it becomes the configuration a calibr
 have had: the full IMU mounting as the ``[imu] mounting_rpy_deg`` hint (the mounting search then
 only checks it, the INS still estimates the fine pitch/yaw), the IMU time offset as
 ``[imu] time_offset_s`` (applied at once and the centre of the online estimate) and the GNSS
-velocity lag as the INS's initial ``[ins] gnss_vel_delay_s`` with its std inflated; the gyro and
+velocity lag as the INS's initial ``[ins] gnss_vel_delay_s`` with its std inflated, the learned IMU ->
+rear-axle lever arm (forward, down) as ``[ins] odo_lever_arm_m`` with its std inflated; the gyro and
 accelerometer biases (IMU axes) start the INS bias states (:func:`bias_prior`) unless a standstill
 at start measures the gyro bias.  Nothing in it
 is trusted forever: the online estimators keep running, and :class:`PriorCheck` compares what
@@ -33,6 +34,7 @@ INFLATE = 3.0  # a saved std is multiplied by this at the next start (the car, i
 TIME_OFFSET_STD_FLOOR_S = 0.02
 VEL_DELAY_STD_FLOOR_S = 0.03
 MOUNTING_STD_DEG = 1.0  # std of a saved fine mounting at the next start
+LEVER_STD_FLOOR_M = 0.05  # a saved IMU -> rear-axle lever arm starts no tighter than this
 GATE_SIGMA = 3.0  # learned vs prior: a normalised difference beyond this rejects the prior
 Vec3 = tuple[float, float, float]
 
@@ -53,6 +55,12 @@ class Calibration:
     gyro_bias_radps: Vec3 | None = None
     accel_bias_mps2: Vec3 | None = None
     gyro_bias_std_radps: float | None = None  # the INS's std of the vertical gyro bias when it was saved
+    # IMU -> rear axle (the NHC / wheel reference point), vehicle frame: the configured odo_lever_arm_m
+    # plus what the INS learned; the start value of [ins] odo_lever_arm_m and its online estimate
+    nhc_lever_forward_m: float | None = None
+    nhc_lever_forward_std_m: float | None = None
+    nhc_lever_down_m: float | None = None
+    nhc_lever_down_std_m: float | None = None
     filter: str = ""
     source: str = ""  # where it was learned (a file, "daemon", ...)
 
@@ -111,6 +119,18 @@ def apply_prior(cfg: Any, prior: Calibration) -> tuple[Any, list[str]]:
         ins_kw["gnss_vel_delay_s"] = min(max(float(prior.gnss_vel_delay_s), 0.0), 1.0)
         ins_kw["gnss_vel_delay_std_s"] = min(std, float(cfg.ins.gnss_vel_delay_std_s))
         notes.append(f"GNSS velocity lag {prior.gnss_vel_delay_s * 1e3:.0f} ms")
+    lever = [float(v) for v in cfg.ins.odo_lever_arm_m]
+    for axis, name, value, saved_std in ((0, "forward", prior.nhc_lever_forward_m, prior.nhc_lever_forward_std_m),
+                                         (2, "down", prior.nhc_lever_down_m, prior.nhc_lever_down_std_m)):
+        key = f"nhc_lever_{name}_std_m"
+        configured_std = float(getattr(cfg.ins, key))
+        if value is None or saved_std is None or configured_std <= 0.0:  # not learned, or not estimated now
+            continue
+        lever[axis] = float(value)
+        ins_kw[key] = min(max(INFLATE * saved_std, LEVER_STD_FLOOR_M), configured_std)
+        notes.append(f"IMU -> rear axle {name} {value:+.2f} m")
+    if "nhc_lever_forward_std_m" in ins_kw or "nhc_lever_down_std_m" in ins_kw:
+        ins_kw["odo_lever_arm_m"] = lever
     out = dataclasses.replace(cfg, imu=dataclasses.replace(cfg.imu, **imu_kw),
                               ins=dataclasses.replace(cfg.ins, **ins_kw))
     return out, notes

@@ -274,6 +274,11 @@ class Engine:
             kw["gnss_vel_delay_s"], kw["gnss_vel_delay_std_s"] = ex["gnss_vel_delay_s"], ex["gnss_vel_delay_std_s"]
         if "odo_scale" in ex:
             kw["odo_scale"] = ex["odo_scale"]
+        odo_lever = self.cfg.ins.odo_lever_arm_m
+        for axis, name, state in ((0, "forward", "x"), (2, "down", "z")):
+            if ex.get(f"nhc_lever_{state}_std_m", 0.0) > 0.0 and ex.get("mounting_aligned", 0.0) >= 1.0:
+                kw[f"nhc_lever_{name}_m"] = float(odo_lever[axis]) + float(ex[f"nhc_lever_{state}_m"])
+                kw[f"nhc_lever_{name}_std_m"] = float(ex[f"nhc_lever_{state}_std_m"])
         if sol is not None and ex:  # the filter's biases are in the vehicle frame: saved in the IMU's axes
             C_bv = np.asarray(self.C_vb, float).T
             kw["gyro_bias_radps"] = tuple(float(v) for v in C_bv @ np.asarray(sol.gyro_bias_radps, float))
@@ -288,7 +293,8 @@ class Engine:
                 kw["mounting_rpy_deg"], kw["base_mounting_rpy_deg"] = p.mounting_rpy_deg, p.base_mounting_rpy_deg
             if "gnss_vel_delay_s" not in kw and p.gnss_vel_delay_s is not None and "gnss_vel_delay" not in rejected:
                 kw["gnss_vel_delay_s"], kw["gnss_vel_delay_std_s"] = p.gnss_vel_delay_s, p.gnss_vel_delay_std_s
-            for name in ("odo_scale", "gyro_bias_radps", "accel_bias_mps2", "gyro_bias_std_radps"):
+            for name in ("odo_scale", "gyro_bias_radps", "accel_bias_mps2", "gyro_bias_std_radps",
+                         "nhc_lever_forward_m", "nhc_lever_forward_std_m", "nhc_lever_down_m", "nhc_lever_down_std_m"):
                 if name not in kw and getattr(p, name) is not None:
                     kw[name] = getattr(p, name)
         if not kw:
