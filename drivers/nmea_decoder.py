@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import calendar
 import re
-from collections import deque
+from collections import Counter, deque
 from dataclasses import dataclass
 from dataclasses import field as dc_field
 from datetime import date, timedelta
@@ -236,19 +236,32 @@ class NmeaDecoder:
 
     def _resolve_floating(self, ep: _Epoch, timed_kind: str, boundary: bool, t_host: float) -> None:
         """Untimed sentences between two timed ones: same epoch, or at an epoch boundary the order
-        learned from the last complete epoch decides; without one they are dropped (counted)."""
+        learned from the last complete epoch decides; without one they are dropped (counted).
+
+        At a boundary the new epoch's head is a suffix of what floated, in arrival order: as many of
+        each kind as the learned order has before ``timed_kind``; everything that came before the
+        suffix is the old epoch's tail.  (Deciding kind by kind instead put an old epoch's VTG into
+        the next epoch when the timed sentences in between were lost: a speed one epoch stale.)"""
         order = self._learned or []
-        for kind, msg in self._floating:
-            if not boundary:
+        floating = self._floating
+        if not boundary:
+            for kind, msg in floating:
                 self._put(ep, kind, msg, t_host)
-            elif kind in order and timed_kind in order:
-                if order.index(kind) < order.index(timed_kind):
-                    self._pending_untimed.append((kind, msg))  # head of the new epoch
-                else:
+        elif timed_kind not in order:
+            self._c["unassigned"] += len(floating)
+        else:
+            room = Counter(order[: order.index(timed_kind)])  # what the head of an epoch holds
+            split = len(floating)
+            while split > 0 and room[floating[split - 1][0]] > 0:
+                room[floating[split - 1][0]] -= 1
+                split -= 1
+            for kind, msg in floating[:split]:
+                if kind in order:
                     self._put(ep, kind, msg, t_host)  # tail of the old one
-            else:
-                self._c["unassigned"] += 1
-        self._floating.clear()
+                else:
+                    self._c["unassigned"] += 1
+            self._pending_untimed.extend(floating[split:])  # head of the new epoch
+        floating.clear()
 
     def _open(self, tod: float | None, t_host: float) -> _Epoch:
         ep = _Epoch(tod_s=tod, t_host=t_host)

@@ -18,7 +18,7 @@ import math
 import os
 from pathlib import Path
 
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from drivers.nmea import NmeaDecoder, NmeaOptions
@@ -134,6 +134,10 @@ def apply(lines: list[bytes], faults: dict[int, tuple[str, int, int]]) -> bytes:
     faults=st.dictionaries(st.integers(0, 119), fault, max_size=40),
     cuts=st.lists(st.integers(0, 20000), max_size=30),
 )
+# found by this test (CI, 2026-12-22): GGA and GLL of one epoch and RMC of the next lost; the first epoch's VTG
+# floated past its GSAs and went into the next epoch (its speed one epoch stale)
+@example(stream="neo-m8n", faults={0: ("drop", 0, 0), 1: ("drop", 0, 0), 2: ("drop", 0, 0), 58: ("drop", 0, 0),
+                                   68: ("sub", 162, 1), 69: ("sub", 73, 147)}, cuts=[])
 def test_random_corruption_gives_no_corrupt_fix(stream: str, faults: dict[int, tuple[str, int, int]],
                                                 cuts: list[int]) -> None:
     lines = STREAMS[stream]
