@@ -24,7 +24,7 @@ from typing import Any
 
 from navd.config import Config
 from navd.daemon.hub import BatchSubscription
-from navd.daemon.recorder_thread import name_os_thread
+from navd.daemon.os_thread import name_os_thread
 
 log = logging.getLogger(__name__)
 

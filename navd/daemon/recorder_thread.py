@@ -11,31 +11,16 @@ interval of data.
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
 import logging
 import threading
 
 from navd.daemon.hub import BatchSubscription
+from navd.daemon.os_thread import name_os_thread
 from navd.recording.rotation import RecordingManager
 
 log = logging.getLogger(__name__)
 
 BATCH_S = 0.03  # the recorder takes what the hub queued this often [s] (one wake-up per batch)
-_PR_SET_NAME = 15
-_libc: ctypes.CDLL | None = None
-
-
-def name_os_thread(name: str) -> None:
-    """Give the calling thread ``name`` (first 15 bytes) in the OS (``top -H``, /proc/PID/task/*/comm);
-    Linux only, silently nothing elsewhere."""
-    global _libc
-    try:
-        if _libc is None:
-            _libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        _libc.prctl(_PR_SET_NAME, name.encode()[:15], 0, 0, 0)
-    except (OSError, AttributeError):
-        pass
 
 
 class RecorderThread(threading.Thread):
