@@ -37,13 +37,16 @@ the command line (:mod:`emulators.motionnode_cli`).
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
 import random
 import re
 import select
 import socket
+import struct
 import sys
 import tempfile
+import termios
 import threading
 import time
 import tty
@@ -187,11 +190,18 @@ class Emulator:
     def url(self) -> str:
         return str(self.link) if self.transport == "pty" else f"socket://{self.host}:{self.port}"
 
-    def unplug(self) -> None:
-        """Pull the cable: close the pty (readers get an error), remove the link; TCP: drop clients."""
+    def unplug(self, wait_read_s: float = 0.0) -> None:
+        """Pull the cable: close the pty (readers get an error), remove the link; TCP: drop clients.
+
+        Bytes the reader has not taken yet are lost with the pty, as with a real cable.  With
+        ``wait_read_s`` > 0 the pull waits (up to that long, sending nothing) until the reader has
+        taken every byte sent: a test can then hold the driver to "every sample sent was delivered"
+        on a busy machine, where the reader may lag by more than a sample period.
+        """
         with self._lock:
             self.unplugs += 1
             if self.transport == "pty":
+                self._wait_read(wait_read_s)
                 self._close_pty()
             else:
                 for c in self._clients:
@@ -308,6 +318,18 @@ class Emulator:
         self._rx.clear()
         if self.protocol == "sdk":
             self._out(self.handshake())
+
+    def _wait_read(self, timeout_s: float) -> None:
+        """Until the pty's input queue (what the reader has not read) is empty, or ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while self._slave is not None and time.monotonic() < deadline:
+            try:
+                waiting = struct.unpack("i", fcntl.ioctl(self._slave, termios.FIONREAD, b"\0\0\0\0"))[0]
+            except OSError:
+                return
+            if waiting == 0:
+                return
+            time.sleep(0.002)
 
     def _close_pty(self) -> None:
         with contextlib.suppress(FileNotFoundError):

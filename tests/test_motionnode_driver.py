@@ -197,7 +197,7 @@ def test_unplug_replug_survived_with_gap_reported(static_emu: Any) -> None:
     async def script(e: Emulator, got: list[ImuSample]) -> None:
         await until(lambda: len(got) >= 100, "100 samples")
         marks["sent_before"] = e.samples_sent
-        e.unplug()
+        e.unplug(wait_read_s=2.0)  # the bytes already sent reach the driver first, on a busy machine too
         t_unplug = time.monotonic()
         await until(lambda: drv.state() == "disconnected", "the disconnect")
         await asyncio.sleep(0.6)  # the outage (a lower bound: asserted from the measured length below)
