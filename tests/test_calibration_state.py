@@ -34,7 +34,7 @@ from navd.estimation.calibration.prior import (
     prior_from_metadata,
 )
 from navd.estimation.engine.engine import Engine
-from navd.model.samples import Event
+from navd.model.samples import Event, NavState
 from navd.recording.reader import open_recording
 from navd.study.replay import replay
 
@@ -226,11 +226,17 @@ def test_engine_keeps_a_prior_that_agrees_with_the_drive() -> None:
 
 def test_the_learned_lever_arm_is_saved_and_starts_the_next_run() -> None:
     """The IMU -> rear-axle lever arm the INS learns (configured + its states) goes into the calibration
-    and is the next start's [ins] odo_lever_arm_m, its std inflated but far below the first start's."""
+    and is the next start's [ins] odo_lever_arm_m, its std inflated but far below the first start's.
+    What is saved is the drive's mean of the converged estimates, not the last one (the estimate wanders)."""
     first = Engine(_config(), "ins")
-    _feed(first, _samples(60.0, 240.0))
+    states = [o for o in _feed(first, _samples(60.0, 240.0)) if isinstance(o, NavState) and o.extra
+              and o.extra.get("mounting_aligned", 0.0) >= 1.0]
     cal = first.calibration()
     assert cal is not None and cal.nhc_lever_forward_m is not None and cal.nhc_lever_down_m is not None
+    forward = [s.extra["nhc_lever_x_m"] for s in states if s.extra and 0.0 < s.extra["nhc_lever_x_std_m"] < 0.2]
+    assert len(forward) > 100
+    assert cal.nhc_lever_forward_m == pytest.approx(sum(forward) / len(forward), abs=0.02)  # configured: 0
+    assert abs(cal.nhc_lever_forward_m - forward[-1]) > 0.05  # over 60-240 s it moved by more than that
     cfg = _config().ins
     assert cal.nhc_lever_forward_std_m is not None and 0.0 < cal.nhc_lever_forward_std_m < cfg.nhc_lever_forward_std_m / 4
     assert cal.nhc_lever_down_std_m is not None and 0.0 < cal.nhc_lever_down_std_m < cfg.nhc_lever_down_std_m / 4

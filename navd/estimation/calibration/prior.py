@@ -56,7 +56,8 @@ class Calibration:
     accel_bias_mps2: Vec3 | None = None
     gyro_bias_std_radps: float | None = None  # the INS's std of the vertical gyro bias when it was saved
     # IMU -> rear axle (the NHC / wheel reference point), vehicle frame: the configured odo_lever_arm_m
-    # plus what the INS learned; the start value of [ins] odo_lever_arm_m and its online estimate
+    # plus what the INS learned (the drive's mean of the converged estimates, the filter's last std); the
+    # start value of [ins] odo_lever_arm_m and its online estimate
     nhc_lever_forward_m: float | None = None
     nhc_lever_forward_std_m: float | None = None
     nhc_lever_down_m: float | None = None

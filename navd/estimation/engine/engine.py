@@ -54,6 +54,7 @@ __all__ = ["Engine"]
 
 OFFSET_APPLY_PERIOD_S = 30.0  # the applied IMU time offset changes at most this often
 OFFSET_APPLY_MIN_S = 0.01  # ... and only by more than this
+LEVER_MEAN_STD_MAX_M = 0.2  # a lever-arm estimate joins the drive's mean once its std is below this
 
 
 class Engine:
@@ -106,6 +107,11 @@ class Engine:
                                                   center_s=self.buffer.time_offset_s,
                                                   ready_std_s=float(im.time_offset_apply_std_s))
         self._t_offset_applied = -math.inf
+        # the IMU -> rear-axle lever arm is a constant of the installation, but its INS estimate wanders
+        # over a drive (weakly observable, confounded with the time offset; the forward one moved from
+        # -0.37 m to +0.08 m over the bundled drive at a std of 3-8 cm): what is saved is the mean of the
+        # converged estimates (std < LEVER_MEAN_STD_MAX_M) at the GNSS fixes (sum, n per axis)
+        self._lever_sums: dict[str, list[float]] = {"x": [0.0, 0.0], "z": [0.0, 0.0]}
         self._t_pub_last = -math.inf  # newest published t_fused (GNSS timeline)
 
     # ------------------------------------------------------------------ the public surface
@@ -204,6 +210,7 @@ class Engine:
     def _gnss(self, fix: GnssFix, t_end: float) -> None:
         """A fix (already on the IMU timeline) to the supervisor; feeds and applies the offset estimate."""
         self.supervisor.gnss(fix, self.last_step, t_end)
+        self._lever_sample()
         if self._prior_check is not None:
             self._check_prior(float(fix.t))
         est = self.offset_est
@@ -230,6 +237,21 @@ class Engine:
         self.counters["time_offset_applied"] = self.counters.get("time_offset_applied", 0) + 1
         self.buffer.set_time_offset(e.offset_s)
         self._outbox.shift_s = e.offset_s
+
+    def _lever_sample(self) -> None:
+        """One sample of the lever-arm estimate (absolute: configured + INS state) for the drive's mean."""
+        sol = self.supervisor.last_sol
+        ex = sol.extra if sol is not None and sol.extra else None
+        if ex is None or ex.get("mounting_aligned", 0.0) < 1.0:
+            return
+        odo_lever = self.cfg.ins.odo_lever_arm_m
+        for axis, state in ((0, "x"), (2, "z")):
+            std = ex.get(f"nhc_lever_{state}_std_m", 0.0)
+            if 0.0 < std < LEVER_MEAN_STD_MAX_M:
+                v = float(odo_lever[axis]) + float(ex[f"nhc_lever_{state}_m"])
+                acc = self._lever_sums[state]
+                acc[0] += v
+                acc[1] += 1.0
 
     def _learned(self) -> dict[str, tuple[float, float]]:
         """What the online estimates say now: item -> (value, std), SI (rad for the mounting)."""
@@ -277,7 +299,10 @@ class Engine:
         odo_lever = self.cfg.ins.odo_lever_arm_m
         for axis, name, state in ((0, "forward", "x"), (2, "down", "z")):
             if ex.get(f"nhc_lever_{state}_std_m", 0.0) > 0.0 and ex.get("mounting_aligned", 0.0) >= 1.0:
-                kw[f"nhc_lever_{name}_m"] = float(odo_lever[axis]) + float(ex[f"nhc_lever_{state}_m"])
+                total, n = self._lever_sums[state]
+                # the drive's mean of the converged estimates (else the last); the std is the filter's
+                kw[f"nhc_lever_{name}_m"] = total / n if n > 0 else \
+                    float(odo_lever[axis]) + float(ex[f"nhc_lever_{state}_m"])
                 kw[f"nhc_lever_{name}_std_m"] = float(ex[f"nhc_lever_{state}_std_m"])
         if sol is not None and ex:  # the filter's biases are in the vehicle frame: saved in the IMU's axes
             C_bv = np.asarray(self.C_vb, float).T
