@@ -165,3 +165,33 @@ def test_replay_cli_starts_from_a_saved_calibration_file(short_slice: Path, tmp_
     assert len(err) == 1 and "--prior" in err[0] and "not a navd calibration" in err[0]
     assert main(["replay", str(short_slice), "--check", "--prior", str(state / "calibration.json")]) == 2
     assert "--check" in capsys.readouterr().err
+
+
+def test_a_cold_start_holds_the_lever_arm_until_the_coarse_mounting() -> None:
+    """GNSS lost before the INS's coarse mounting (a start 22 s before an outage): NHC runs on the
+    configured mounting, its lever-arm states stay at their start values (the mounting residual would
+    otherwise go into them: the forward lever ran to +2.5 m, the heading went), and get their prior std
+    back once GNSS returns and the coarse mounting is in."""
+    rec, t0 = _drive()
+    start, lost, back = t0 + 396.6, t0 + 418.5, t0 + 440.0
+    eng = Engine(_config(), "ins")
+    out: list[Any] = []
+    t_next = start + 0.5
+    for s in _window(rec, start, back + 30.0):
+        if isinstance(s, ReferencePose):
+            continue
+        if s.t > t_next:
+            out += eng.advance_to(t_next)
+            t_next += 0.5
+        if isinstance(s, GnssFix) and lost <= s.t < back:
+            continue
+        eng.push(s)
+    states = [o for o in out if isinstance(o, NavState) and o.extra and "nhc_lever_x_m" in o.extra]
+    outage = [s for s in states if lost + 3.0 <= s.t < back]
+    assert outage and all(s.extra and s.extra["mounting_aligned"] == 0.0 for s in outage)
+    assert any(s.extra and abs(s.extra["mount_pitch_deg"]) > 0.1 for s in outage)  # NHC ran (mounting states moved)
+    assert all(s.extra and s.extra["nhc_lever_x_m"] == 0.0 and s.extra["nhc_lever_z_m"] == 0.0 for s in outage)
+    aligned = [s for s in states if s.t >= back and s.extra and s.extra["mounting_aligned"] == 1.0]
+    assert aligned and aligned[0].extra is not None and aligned[-1].extra is not None
+    assert aligned[0].extra["nhc_lever_x_std_m"] > 1.0  # the forward prior (2 m) back ...
+    assert aligned[-1].extra["nhc_lever_x_m"] != 0.0  # ... and learning again

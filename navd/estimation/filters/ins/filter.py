@@ -81,6 +81,7 @@ class InsFilter(NavFilter):
         self.distance_m = 0.0
         self._t_gnss_ok = -math.inf
         self.mount_aligned = not self.p.estimate_mounting
+        self._lever_held = False  # lever-arm states held while NHC runs before the coarse mounting
         self._mount_acc = [0.0, 0.0, 0.0]
         # INS velocity history (t, vn, ve, vd every >= 10 ms, ~1.3 s): the GNSS velocity is compared
         # with the INS velocity at the fix's epoch minus the lag (state ID)
@@ -180,6 +181,7 @@ class InsFilter(NavFilter):
         if abs(self.kf.last_omega_b[2]) > p.nhc_max_yaw_rate_radps:
             return
         self._t_nhc = self.t
+        self._hold_lever_unaligned()
         sv = self._nhc_vertical_sigma(math.hypot(x.v[0], x.v[1]))
         y, H, R = nhc_fast.nhc(self.kf, self._mount_rows(), p.nhc_sigma_mps, sv)
         ok, ratio = self.kf.update(y, H, R, p.pseudo_gate_sd, per_row=True)
@@ -285,6 +287,29 @@ class InsFilter(NavFilter):
         mounting states constrains the drift far better than no NHC at all)."""
         return self.mount_aligned or self.t - self._t_gnss_ok > MOUNT_GNSS_LOST_S
 
+    def _hold_lever_unaligned(self) -> None:
+        """NHC (or the odometer) running before the coarse mounting (GNSS was lost first): the lever-arm
+        states stay at their start values until the mounting is aligned.  With the mounting still off by
+        its whole residual (degrees), the NHC misfit would go into the lever arm (forward prior 2 m):
+        on the bundled drive's cold starts the forward lever ran to +2.5 m and the heading went in the
+        turns of the outage (first 60 s outage 20 s after a start: 222 m RMS over 9 starts, 47 m held)."""
+        if self.mount_aligned:
+            return
+        P = self.kf.P
+        for i in (IL, ILX):
+            P[i, :] = 0.0
+            P[:, i] = 0.0
+        self._lever_held = True
+
+    def _release_lever(self) -> None:
+        """The coarse mounting is in: the held lever-arm states get their prior std back."""
+        if not self._lever_held:
+            return
+        self._lever_held = False
+        P = self.kf.P
+        P[IL, IL] = self.p.nhc_lever_z_std_m ** 2
+        P[ILX, ILX] = self.p.nhc_lever_x_std_m ** 2
+
     def _mount_coarse(self) -> None:
         """Coarse IMU-to-vehicle pitch/yaw misalignment from the body-frame velocity direction.
 
@@ -313,11 +338,13 @@ class InsFilter(NavFilter):
             P[:, IM:IM + 2] = 0.0
             P[IM, IM] = P[IM + 1, IM + 1] = p.mount_sigma_rad**2
             self.mount_aligned = True
+            self._release_lever()
             self._event("ins.mounting", f"coarse mounting pitch {math.degrees(x.mount[0]):.2f} deg, yaw {math.degrees(x.mount[1]):.2f} deg")
 
     def update_speed(self, meas: SpeedMeasurement) -> UpdateResult:
         if not self.initialized or not self.heading_known or self.stationary or not self._mount_usable():
             return _result("wheel.speed", False, 0.0)
+        self._hold_lever_unaligned()
         y, H, R = aiding.odometer(self.kf, float(meas.speed_mps), max(float(meas.std_mps), 1e-3))
         ok, ratio = self.kf.update(y, H, R, meas.gate_sigma)
         self._count("wheel.speed", ok, ratio)
