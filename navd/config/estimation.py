@@ -187,6 +187,7 @@ class InsConfig:
     odo_lever_arm_m: list[float] = spec(doc="IMU to the wheel/NHC reference point (rear axle centre) in the vehicle frame (forward, right, down)", unit="m", length=3, default_factory=lambda: [0.0, 0.0, 0.0])
     nhc_lever_forward_std_m: float = spec(doc="prior std of the forward part of odo_lever_arm_m, estimated online (the IMU anywhere from behind the rear axle to the dashboard; 0 = not estimated)", unit="m", minimum=0, maximum=10, default=2.0)
     nhc_lever_down_std_m: float = spec(doc="prior std of the down part of odo_lever_arm_m (the IMU's height above the axle the body rolls about), estimated online (0 = not estimated)", unit="m", minimum=0, maximum=10, default=0.5)
+    time_offset_std_s: float = spec(doc="prior std of the IMU-to-GNSS time offset beyond the applied one ([imu] time_offset_s, later the online estimate), estimated as a filter state from the first fixes on (0 = not estimated)", unit="s", minimum=0, maximum=1, default=0.3)
     gnss_vel_delay_s: float = spec(doc="lag of the receiver velocity behind its position (compensated with the INS velocity history); the initial value when estimated", unit="s", minimum=0, maximum=1, default=0.0)
     estimate_gnss_vel_delay: bool = spec(doc="estimate the GNSS velocity lag as a filter state (observable while accelerating or turning)", default=True)
     gnss_vel_delay_std_s: float = spec(doc="prior std of the GNSS velocity lag (when estimated)", unit="s", minimum=0.001, maximum=1, default=0.1)

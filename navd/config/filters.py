@@ -117,6 +117,7 @@ def ins_params(config: Config) -> InsParams:
         odo_lever_arm_m=_vec3(ins.odo_lever_arm_m),
         nhc_lever_x_std_m=ins.nhc_lever_forward_std_m,
         nhc_lever_z_std_m=ins.nhc_lever_down_std_m,
+        time_offset_std_s=ins.time_offset_std_s,
         gnss_vel_delay_s=ins.gnss_vel_delay_s,
         estimate_gnss_vel_delay=ins.estimate_gnss_vel_delay,
         gnss_vel_delay_std_s=ins.gnss_vel_delay_std_s,

@@ -309,6 +309,15 @@ class NavFilter:
     def reset_to_gnss(self, meas: GnssMeasurement) -> None:
         raise NotImplementedError
 
+    def shift_time_offset(self, delta_s: float) -> None:
+        """The engine applies ``delta_s`` more IMU-to-GNSS time offset to the fixes from now on (a filter
+        that estimates the rest of the offset keeps its total); no-op for the others."""
+
+    def time_offset_residual_s(self) -> float:
+        """The filter's own estimate of the time offset beyond the engine's (s): its states are on the IMU
+        timeline plus the applied offset plus this (0 for filters that do not estimate it)."""
+        return 0.0
+
     # --- outputs ------------------------------------------------------------
     def solution(self) -> NavSolution:
         raise NotImplementedError

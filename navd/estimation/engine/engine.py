@@ -230,6 +230,8 @@ class Engine:
         self.counters["time_offset_applied"] = self.counters.get("time_offset_applied", 0) + 1
         self.buffer.set_time_offset(e.offset_s)
         self._outbox.shift_s = e.offset_s
+        if self.supervisor.filter is not None:  # a filter estimating the rest of the offset keeps its total
+            self.supervisor.filter.shift_time_offset(e.offset_s - off)
 
     def _learned(self) -> dict[str, tuple[float, float]]:
         """What the online estimates say now: item -> (value, std), SI (rad for the mounting)."""
@@ -319,7 +321,9 @@ class Engine:
         t_out = min(self.buffer.hist.newest, t_f + self.horizon)
         if t_out < t_f:
             t_out = t_f
-        shift = self.buffer.time_offset_s  # published on the GNSS timeline
+        # published on the GNSS timeline: the applied offset and what the filter estimates beyond it
+        flt = self.supervisor.filter
+        shift = self.buffer.time_offset_s + (flt.time_offset_residual_s() if flt is not None else 0.0)
         if t_f + shift <= self._t_pub_last:  # the offset moved back: no state twice for one time
             self.counters["states_skipped_offset"] = self.counters.get("states_skipped_offset", 0) + 1
             return

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from navd.estimation.filters.ins import earth
-from navd.estimation.filters.ins.ekf import IA, IBG, IL, ILX, IM, IP, ISG, ISO, IV, NX, InsEkf, skew
+from navd.estimation.filters.ins.ekf import IA, IBG, IL, ILX, IM, IP, ISG, ISO, IT, IV, NX, InsEkf, skew
 from navd.estimation.filters.ins.mechanization import Vec3
 
 
@@ -29,20 +29,26 @@ def mount_dcm(pitch: float, yaw: float) -> np.ndarray:
 
 
 def gnss_position(f: InsEkf, lat: float, lon: float, h: float, sigma_ne_m: float, sigma_d_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """GNSS antenna position; the fix is the antenna at the IMU time of its epoch minus the time offset
+    (state IT): p(t - dt) = p(t) - v dt."""
     x = f.x
     C = f.dcm()
     l_n = C @ np.asarray(f.p.antenna_lever_arm_m)
     rm, rn = earth.radii(x.lat)
+    v = x.v
+    to = x.time_offset
     y = np.array(
         (
-            (x.lat - lat) * (rm + x.h) + l_n[0],
-            (x.lon - lon) * (rn + x.h) * math.cos(x.lat) + l_n[1],
-            -(x.h - h) + l_n[2],
+            (x.lat - lat) * (rm + x.h) + l_n[0] - v[0] * to,
+            (x.lon - lon) * (rn + x.h) * math.cos(x.lat) + l_n[1] - v[1] * to,
+            -(x.h - h) + l_n[2] - v[2] * to,
         )
     )
     H = np.zeros((3, NX))
     H[:, IP:IP + 3] = np.eye(3)
     H[:, IA:IA + 3] = skew(l_n)
+    if f.p.time_offset_std_s > 0.0:
+        H[:, IT] = v  # y = dp + v (offset_true - offset_est)
     R = np.diag((sigma_ne_m**2, sigma_ne_m**2, sigma_d_m**2))
     return y, H, R
 

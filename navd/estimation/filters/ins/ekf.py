@@ -1,16 +1,19 @@
 """Error-state extended Kalman filter for the strapdown INS (closed loop).
 
-Error state (26): position NED (m), velocity NED (m/s), attitude error phi
+Error state (28): position NED (m), velocity NED (m/s), attitude error phi
 (rad, nav frame), gyro bias (rad/s), accel bias (m/s^2), gyro and accel
 scale-factor errors (-), odometer scale-factor error (-), residual IMU-to-
 vehicle mounting pitch and yaw (rad), lag of the GNSS velocity (s), height of
 the IMU above the NHC / wheel reference point (m, the down part of the lever arm),
-forward offset of the reference point from the IMU (m, the forward part of the lever arm).
+forward offset of the reference point from the IMU (m, the forward part of the lever arm),
+IMU-to-GNSS time offset beyond the one the engine applies (s: the GNSS fixes are the truth at the
+IMU time of their epoch minus it).
 
 Conventions (one per state group, used consistently by F, H and feedback):
   position / velocity:  dx = estimate - true           (feedback: subtract)
   attitude:             C_est = (I - [phi x]) C_true    (feedback: q <- q(phi) * q)
-  sensor errors, odometer scale, mounting, GNSS velocity lag, lever arm: dx = true - estimate (feedback: add)
+  sensor errors, odometer scale, mounting, GNSS velocity lag, lever arm, time offset: dx = true - estimate
+  (feedback: add)
 Biases and scale factors are first-order Gauss-Markov in the covariance; the
 nominal values stay constant between updates (the error state is reset to
 zero after each feedback), as in KF-GINS.
@@ -27,18 +30,21 @@ from navd.estimation.filters.ins.mechanization import Nominal, Vec3, compensate,
 from navd.estimation.filters.ins.params import InsParams
 from navd.estimation.filters.ins.rotations import qmul, qnormalize, quat_to_dcm, rotvec_to_quat
 
-NX = 27
+NX = 28
 IP, IV, IA, IBG, IBA, ISG, ISA = 0, 3, 6, 9, 12, 15, 18
 ISO = 21  # odometer scale
 IM = 22  # mounting pitch, yaw (2)
 ID = 24  # lag of the GNSS velocity (s)
 IL = 25  # down part of the lever arm IMU -> NHC / wheel reference point, added to odo_lever_arm_m (m)
 ILX = 26  # forward part of that lever arm, added to odo_lever_arm_m[0] (m)
+IT = 27  # IMU-to-GNSS time offset beyond the engine's applied one (s)
 LEVER_Z_MAX_M = 3.0  # the estimate is kept in +- this
 LEVER_X_MAX_M = 5.0  # the forward estimate is kept in +- this
 LEVER_Z_RW_M_SQRTS = 1e-4  # random walk of it (a constant of the installation)
 VEL_DELAY_MAX_S = 0.5  # the lag estimate is kept in [0, this]
 VEL_DELAY_RW_S_SQRTS = 1e-3  # random walk of the lag (receiver settings rarely change)
+TIME_OFFSET_MAX_S = 1.0  # the time offset estimate is kept in +- this
+TIME_OFFSET_RW_S_SQRTS = 1e-4  # random walk of it (clock drift between IMU and receiver time stamps)
 
 
 def skew(v: Vec3 | np.ndarray) -> np.ndarray:
@@ -143,6 +149,7 @@ class InsEkf:
         q[ID] = VEL_DELAY_RW_S_SQRTS**2 if p.estimate_gnss_vel_delay else 0.0
         q[IL] = LEVER_Z_RW_M_SQRTS**2 if p.nhc_lever_z_std_m > 0.0 else 0.0
         q[ILX] = LEVER_Z_RW_M_SQRTS**2 if p.nhc_lever_x_std_m > 0.0 else 0.0
+        q[IT] = TIME_OFFSET_RW_S_SQRTS**2 if p.time_offset_std_s > 0.0 else 0.0
         return q
 
     def _variance_floor(self) -> np.ndarray:
@@ -159,6 +166,7 @@ class InsEkf:
         f[ID] = (1e-4) ** 2 if self.p.estimate_gnss_vel_delay else 0.0
         f[IL] = (1e-3) ** 2 if self.p.nhc_lever_z_std_m > 0.0 else 0.0
         f[ILX] = (1e-3) ** 2 if self.p.nhc_lever_x_std_m > 0.0 else 0.0
+        f[IT] = (1e-4) ** 2 if self.p.time_offset_std_s > 0.0 else 0.0
         return f
 
     def _variance_ceiling(self) -> np.ndarray:
@@ -176,6 +184,7 @@ class InsEkf:
         c[ID] = VEL_DELAY_MAX_S**2
         c[IL] = LEVER_Z_MAX_M**2
         c[ILX] = LEVER_X_MAX_M**2
+        c[IT] = TIME_OFFSET_MAX_S**2
         return c
 
     def initialize(self, x: Nominal, sigmas: np.ndarray) -> None:
@@ -194,6 +203,9 @@ class InsEkf:
         if self.p.nhc_lever_x_std_m <= 0.0:
             self.P[ILX, :] = 0.0
             self.P[:, ILX] = 0.0
+        if self.p.time_offset_std_s <= 0.0:
+            self.P[IT, :] = 0.0
+            self.P[:, IT] = 0.0
         self._acc_dt = 0.0
         self._acc_dth = [0.0, 0.0, 0.0]
         self._acc_dv = [0.0, 0.0, 0.0]
@@ -214,6 +226,7 @@ class InsEkf:
         s[ID] = p.gnss_vel_delay_std_s if p.estimate_gnss_vel_delay else 0.0
         s[IL] = p.nhc_lever_z_std_m
         s[ILX] = p.nhc_lever_x_std_m
+        s[IT] = p.time_offset_std_s
         return s
 
     # ------------------------------------------------------------ time update
@@ -417,6 +430,9 @@ class InsEkf:
         if self.p.nhc_lever_x_std_m <= 0.0:
             P[ILX, :] = 0.0
             P[:, ILX] = 0.0
+        if self.p.time_offset_std_s <= 0.0:
+            P[IT, :] = 0.0
+            P[:, IT] = 0.0
         return P
 
     def feedback(self, dx: np.ndarray) -> None:
@@ -443,6 +459,8 @@ class InsEkf:
             x.lever_z = min(max(x.lever_z + d[IL], -LEVER_Z_MAX_M), LEVER_Z_MAX_M)
         if p.nhc_lever_x_std_m > 0.0:
             x.lever_x = min(max(x.lever_x + d[ILX], -LEVER_X_MAX_M), LEVER_X_MAX_M)
+        if p.time_offset_std_s > 0.0:
+            x.time_offset = min(max(x.time_offset + d[IT], -TIME_OFFSET_MAX_S), TIME_OFFSET_MAX_S)
         if p.estimate_mounting and not self.hold_heading:  # (not observable at standstill)
             x.mount[0] += d[IM]
             x.mount[1] += d[IM + 1]

@@ -26,7 +26,7 @@ from navd.estimation.base import (
     UpdateResult,
 )
 from navd.estimation.filters.ins import aiding, earth, nhc_fast
-from navd.estimation.filters.ins.ekf import IA, IBA, IBG, ID, IL, ILX, IM, IP, ISO, IV, NX, InsEkf
+from navd.estimation.filters.ins.ekf import IA, IBA, IBG, ID, IL, ILX, IM, IP, ISO, IT, IV, NX, InsEkf
 from navd.estimation.filters.ins.mechanization import Nominal
 from navd.estimation.filters.ins.params import DEG_TO_RAD, InsParams
 from navd.estimation.filters.ins.rotations import (
@@ -233,19 +233,29 @@ class InsFilter(NavFilter):
             out.append(_result("gnss.pos", ok, ratio, y))
         if v_ned is not None and self.p.use_gnss_velocity and self.heading_known and not self.stationary:
             s = max(float(meas.vel_std_mps), self.p.gnss_vel_sigma_floor_mps)
-            d = self.kf.x.vel_delay
-            if d > 0.0 or self.p.estimate_gnss_vel_delay:
-                # the receiver velocity is older than its position: compare like with like,
-                # v_gnss(t) = v(t - d), so add the INS velocity change over the lag
+            # the receiver velocity is older than its position (lag state ID), the position older than
+            # the IMU time of its epoch by the time offset (state IT): v_gnss(t) = v(t - d)
+            d = self.kf.x.vel_delay + self.kf.x.time_offset
+            est_t = self.p.time_offset_std_s > 0.0
+            a = None
+            if d < 0.0:  # ahead of the INS: v(t - d) = v(t) - a d, with the newest acceleration
+                a = self._vhist.accel_at(self.t - 0.1, self.kf.x.v)
+                v_ned = v_ned + a * d
+            elif d > 0.0 or self.p.estimate_gnss_vel_delay or est_t:
+                # compare like with like: add the INS velocity change over the lag
                 v_ned = v_ned + self._vhist.change(self.t, d, self.kf.x.v)
             if math.isfinite(v_ned[2]):
                 y, H, R = aiding.gnss_velocity(self.kf, v_ned, s, 1.5 * s)
             else:
                 y, H, R = aiding.gnss_velocity(self.kf, v_ned, s, None)
-            if self.p.estimate_gnss_vel_delay:
-                # lag state: y = dv + a(t - d) (d_true - d), a from the velocity history
-                a = self._vhist.accel_at(self.t - d, self.kf.x.v)
-                H[:, ID] = a[:H.shape[0]]
+            if self.p.estimate_gnss_vel_delay or est_t:
+                # lag and offset states: y = dv + a(t - d) (d_true - d), a from the velocity history
+                if a is None:
+                    a = self._vhist.accel_at(self.t - d, self.kf.x.v)
+                if self.p.estimate_gnss_vel_delay:
+                    H[:, ID] = a[:H.shape[0]]
+                if est_t:
+                    H[:, IT] = a[:H.shape[0]]
             ok, ratio = self.kf.update(y, H, R, gate)
             self._count("gnss.vel", ok, ratio)
             out.append(_result("gnss.vel", ok, ratio, y))
@@ -509,6 +519,16 @@ class InsFilter(NavFilter):
         self._vhist.clear()  # the velocity jumped: no lag compensation across the reset
         self._event("ins.reset_to_gnss", "position and velocity set to the GNSS fix")
 
+    def shift_time_offset(self, delta_s: float) -> None:
+        """The engine now applies ``delta_s`` more IMU time offset to the fixes: the residual state keeps
+        the same total (offset_applied + residual), its uncertainty is unchanged."""
+        if self.p.time_offset_std_s > 0.0:
+            x = self.kf.x
+            x.time_offset -= float(delta_s)
+
+    def time_offset_residual_s(self) -> float:
+        return self.kf.x.time_offset if self.initialized else 0.0
+
     # ------------------------------------------------------------ outputs
     def vehicle_dcm(self) -> np.ndarray:
         """C_nv: the vehicle frame (body corrected by the estimated mounting) to NED."""
@@ -604,6 +624,8 @@ class InsFilter(NavFilter):
             "nhc_lever_z_std_m": math.sqrt(max(d[IL], 0.0)),
             "nhc_lever_x_m": x.lever_x,
             "nhc_lever_x_std_m": math.sqrt(max(d[ILX], 0.0)),
+            "imu_time_offset_residual_s": x.time_offset,
+            "imu_time_offset_residual_std_s": math.sqrt(max(d[IT], 0.0)),
         }
 
     def diagnostics(self) -> dict[str, Any]:

@@ -47,12 +47,13 @@ class Nominal:
     vel_delay: float = 0.0  # lag of the GNSS velocity behind the INS timeline (s)
     lever_z: float = 0.0  # estimated down part of the lever arm IMU -> NHC / wheel reference point (m)
     lever_x: float = 0.0  # its estimated forward part (m)
+    time_offset: float = 0.0  # IMU time offset to the GNSS fixes beyond the one the engine applies (s)
 
     def copy(self) -> Nominal:
         return Nominal(
             self.lat, self.lon, self.h, self.v, self.q, list(self.bg), list(self.ba), list(self.sg),
             list(self.sa), self.s_odo, list(self.mount), self.dth_prev, self.dv_prev, self.have_prev, self.vel_delay,
-            self.lever_z, self.lever_x,
+            self.lever_z, self.lever_x, self.time_offset,
         )
 
 

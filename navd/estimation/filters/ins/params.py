@@ -60,6 +60,11 @@ class InsParams(FilterParams):
     # anywhere from behind the rear axle to the dashboard (0: not estimated)
     nhc_lever_x_std_m: float = 2.0
     antenna_lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # IMU -> antenna (FRD)
+    # prior std of the IMU-to-GNSS time offset left after the engine's (error state ekf.IT): the fixes are
+    # compared with the INS at their epoch minus it (positions move by v x offset, velocities by a x offset).
+    # Until the engine's own estimate is ready (minutes) a misaligned fix misfits in every turn by
+    # speed x yaw rate x offset, which the lever and mounting states would otherwise absorb (0: not estimated)
+    time_offset_std_s: float = 0.3
     gnss_pos_sigma_floor_m: float = 0.3
     gnss_vel_sigma_floor_mps: float = 0.1
     # share of a fix's reported position variance that wanders slowly (Gauss-Markov, minutes): common to
