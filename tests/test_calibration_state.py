@@ -193,8 +193,10 @@ def _calibration_events(out: list[Any]) -> list[Event]:
 
 def test_engine_rejects_a_prior_that_disagrees_with_the_drive() -> None:
     drive = _samples(100.0, 125.0)  # driving: the GNSS velocity lag is observable
+    # ... but the INS time offset state (prior +- 0.3 s, no offset saved) takes most of a wrong lag at
+    # first, as the velocity row sees their sum: rejected 44 s after the start
     eng = Engine(_config(), "ins", prior=Calibration(gnss_vel_delay_s=0.5, gnss_vel_delay_std_s=0.001))
-    evs = _calibration_events(_feed(eng, drive))
+    evs = _calibration_events(_feed(eng, _samples(100.0, 160.0)))
     assert [e.kind for e in evs] == ["calibration.prior", "calibration.prior_rejected"]
     assert evs[1].data is not None and evs[1].data["item"] == "gnss_vel_delay" and evs[1].data["saved"] == 0.5
     learned = eng.calibration()

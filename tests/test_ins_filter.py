@@ -65,7 +65,7 @@ def test_registry_creates_both_filters() -> None:
     b = create_filter("ins-ukf", _setup())
     assert isinstance(a, InsFilter) and a.name == "ins"
     assert isinstance(b, InsUkfFilter) and b.name == "ins-ukf"
-    assert a.kf.P.shape == (27, 27)
+    assert a.kf.P.shape == (28, 28)
 
 
 def test_initialize_and_solution_round_trip() -> None:

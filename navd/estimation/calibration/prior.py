@@ -113,6 +113,8 @@ def apply_prior(cfg: Any, prior: Calibration) -> tuple[Any, list[str]]:
     if prior.time_offset_s is not None and getattr(cfg.imu, "estimate_time_offset", False) \
             and abs(prior.time_offset_s - cfg.imu.time_offset_s) <= cfg.imu.time_offset_range_s:
         imu_kw["time_offset_s"] = float(prior.time_offset_s)
+        if cfg.ins.time_offset_std_s > 0.0:  # the INS's residual offset state: as well known as saved
+            ins_kw["time_offset_std_s"] = min(prior_time_offset_std(prior), float(cfg.ins.time_offset_std_s))
         notes.append(f"IMU time offset {prior.time_offset_s * 1e3:+.0f} ms")
     if prior.gnss_vel_delay_s is not None and cfg.ins.estimate_gnss_vel_delay:
         std = max(INFLATE * (prior.gnss_vel_delay_std_s or 0.0), VEL_DELAY_STD_FLOOR_S)

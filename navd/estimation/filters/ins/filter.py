@@ -354,6 +354,9 @@ class InsFilter(NavFilter):
             self._event("ins.moving", f"zero-velocity update rejected (test ratio {ratio:.1f}): moving")
         else:
             self._zupt_n += 1
+            if self._hold is not None:  # the position stays held (the next step would restore it anyway)
+                x = self.kf.x
+                x.lat, x.lon, x.h = self._hold
         self._count("zvu.velocity", ok, ratio)
         return _result("zvu.velocity", ok, ratio, y)
 
