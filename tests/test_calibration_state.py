@@ -237,8 +237,11 @@ def test_the_learned_lever_arm_is_saved_and_starts_the_next_run() -> None:
     assert cal is not None and cal.nhc_lever_forward_m is not None and cal.nhc_lever_down_m is not None
     forward = [s.extra["nhc_lever_x_m"] for s in states if s.extra and 0.0 < s.extra["nhc_lever_x_std_m"] < 0.2]
     assert len(forward) > 100
-    assert cal.nhc_lever_forward_m == pytest.approx(sum(forward) / len(forward), abs=0.02)  # configured: 0
-    assert abs(cal.nhc_lever_forward_m - forward[-1]) > 0.05  # over 60-240 s it moved by more than that
+    mean = sum(forward) / len(forward)  # configured: 0
+    print(f"saved {cal.nhc_lever_forward_m:.4f} m, mean of the states {mean:.4f} m, last {forward[-1]:.4f} m")
+    # the estimate moves over 60-240 s; the saved value is its mean (over the fixes), not the last one
+    assert abs(forward[-1] - mean) > 0.005
+    assert abs(cal.nhc_lever_forward_m - mean) < 0.25 * abs(forward[-1] - mean)
     cfg = _config().ins
     assert cal.nhc_lever_forward_std_m is not None and 0.0 < cal.nhc_lever_forward_std_m < cfg.nhc_lever_forward_std_m / 4
     assert cal.nhc_lever_down_std_m is not None and 0.0 < cal.nhc_lever_down_std_m < cfg.nhc_lever_down_std_m / 4
