@@ -41,6 +41,9 @@ VEL_DELAY_MAX_S = 0.5  # the lag estimate is kept in [0, this]
 VEL_DELAY_RW_S_SQRTS = 1e-3  # random walk of the lag (receiver settings rarely change)
 
 
+_dot = np.dot
+
+
 def skew(v: Vec3 | np.ndarray) -> np.ndarray:
     return np.array(((0.0, -v[2], v[1]), (v[2], 0.0, -v[0]), (-v[1], v[0], 0.0)))
 
@@ -271,7 +274,8 @@ class InsEkf:
         if self.hold_heading:
             Phi[IA + 2, :] = 0.0
             Phi[IA + 2, IA + 2] = 1.0
-        self.P = self.add_process_noise(Phi @ self.P @ Phi.T, dt)
+        # np.dot: the same BLAS product as Phi @ P @ Phi.T (the same bits) without matmul's ufunc overhead
+        self.P = self.add_process_noise(_dot(_dot(Phi, self.P), Phi.T), dt)
 
     def add_process_noise(self, P: np.ndarray, dt: float) -> np.ndarray:
         """Add the discrete process noise of an interval dt to P (in place) and return it.
@@ -313,11 +317,14 @@ class InsEkf:
         return P
 
     def transition(self, w_b: Vec3, f_b: Vec3, dt: float) -> np.ndarray:
-        """First-order discrete transition I + F dt of the error state.
+        """First-order discrete transition I + F dt of the error state."""
+        F = self._F
+        F.reshape(-1)[self._f_idx] = self._f_values(w_b, f_b)
+        return self._I + F * dt
 
-        The entries that change are computed as python floats and written with one
-        scatter (``_f_idx``); the constant ones were set once.
-        """
+    def _f_values(self, w_b: Vec3, f_b: Vec3) -> list[float]:
+        """The entries of F that change, as python floats in the order of ``_f_idx``; the constant
+        ones were set once."""
         x = self.x
         lat, h = x.lat, x.h
         vn, ve, vd = x.v
@@ -351,9 +358,7 @@ class InsEkf:
             -c2[0] * g0, -c2[1] * g1, -c2[2] * g2,
             2.0 * g / (math.sqrt(rm * rn) + h), -W * sl / rmh, -W * cl / rmh,
         ]
-        F = self._F
-        F.reshape(-1)[self._f_idx] = vals
-        return self._I + F * dt
+        return vals
 
     # ------------------------------------------------------ measurement update
     def update(self, y: np.ndarray, H: np.ndarray, R: np.ndarray, gate_sd: float | None, per_row: bool = False,
@@ -368,8 +373,8 @@ class InsEkf:
         """
         self.flush_covariance()
         P = self.P
-        PHt = P @ H.T
-        S = H @ PHt + R
+        PHt = _dot(P, H.T)  # (np.dot: matmul's BLAS call, the same bits, less overhead)
+        S = _dot(H, PHt) + R
         ratio = 0.0
         if gate_sd is not None:
             r = y * y / (gate_sd * gate_sd * np.maximum(np.diag(S), gate_floor * gate_floor))
@@ -381,12 +386,12 @@ class InsEkf:
                 y, H, R = y[keep], H[keep], R[np.ix_(keep, keep)]
                 PHt = PHt[:, keep]
                 S = S[np.ix_(keep, keep)]
-        K = PHt @ _inv_small(S)
-        dx = K @ y
+        K = _dot(PHt, _inv_small(S))
+        dx = _dot(K, y)
         # Joseph form (I - KH) P (I - KH)^T + K R K^T expanded into rank-m terms (m = rows of H):
         # P - K (HP) - (PH^T) K^T + K (HPH^T + R) K^T, exact for any gain, without 25 x 25 products
-        KA = K @ PHt.T
-        P = P - KA - KA.T + K @ S @ K.T
+        KA = _dot(K, PHt.T)
+        P = P - KA - KA.T + _dot(_dot(K, S), K.T)
         self.P = self._condition(P)
         self.feedback(dx)
         self.n_updates += 1
