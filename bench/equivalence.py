@@ -89,7 +89,7 @@ def dump(filters: list[str], out_path: str) -> None:
     for name in filters:
         recs: list[_Recorder] = []
 
-        def factory(cfg: Any, n: str) -> _Recorder:
+        def factory(cfg: Any, n: str, recs: list[_Recorder] = recs) -> _Recorder:
             r = _Recorder(Engine(cfg, n))
             recs.append(r)
             return r

@@ -14,7 +14,7 @@ FORBIDDEN = {
 }
 FORBIDDEN_CALLS = {"open", "print", "input"}
 # what the library may import from the rest of navd: the pure data model
-ALLOWED_NAVD = ("navd.estimation", "navd.model.samples", "navd.model.constants")
+ALLOWED_NAVD = ("navd.estimation", "navd.model.samples", "navd.model.constants", "navd.model.fast_init")
 # the engine is where the configuration meets the library: the engine reads its sections and the
 # supervisor builds each filter's parameters (navd.config.filter_params); loader.py is the engine picker
 SEAM = {"engine/engine.py": {"navd.config"}, "engine/supervisor.py": {"navd.config"},

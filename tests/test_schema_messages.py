@@ -156,3 +156,23 @@ finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False, allow_infinit
 def test_imu_round_trip_property(t: float, acc: list[float], gyr: list[float], seq: int) -> None:
     s = ImuSample(t=t, accel_mps2=acc, gyro_radps=gyr, seq=seq)
     assert decode(ImuSample, encode(s)) == s
+
+
+@pytest.mark.parametrize("cls", list(EXAMPLES), ids=lambda c: c.__name__)
+def test_fast_frozen_init_is_the_dataclass_init(cls: type) -> None:
+    """navd.model.fast_init's __init__ stores what the dataclass-written one stores (all fields given,
+    positionally, and only the required ones: defaults and default factories), and the type stays frozen."""
+    ex = EXAMPLES[cls]
+    fields = dataclasses.fields(cls)
+    values = [getattr(ex, f.name) for f in fields]
+    required = {f.name: getattr(ex, f.name) for f in fields
+                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING}
+    for args, kwargs in (((), {f.name: v for f, v in zip(fields, values, strict=True)}), (tuple(values), {}),
+                         ((), required)):
+        got = cls(*args, **kwargs)
+        ref = cls.__new__(cls)
+        cls._dataclass_init(ref, *args, **kwargs)
+        assert got == ref
+        assert [type(getattr(got, f.name)) for f in fields] == [type(getattr(ref, f.name)) for f in fields]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        setattr(ex, fields[0].name, values[0])

@@ -90,6 +90,7 @@ from navd.estimation.filters.registry import (
 from navd.estimation.geo import LocalFrame
 from navd.estimation.noise import ImuNoise
 from navd.model.constants import STANDARD_GRAVITY_MPS2
+from navd.model.fast_init import fast_frozen_init
 
 __all__ = [
     "FILTER_MODULES",
@@ -110,6 +111,7 @@ __all__ = [
 ]
 
 
+@fast_frozen_init
 @dataclass(frozen=True, slots=True)
 class ImuStep:
     """IMU integrated over one filter step ``(t - dt, t]``, vehicle frame (FRD).
@@ -132,6 +134,7 @@ class ImuStep:
     mag_ut: np.ndarray | None = None
 
 
+@fast_frozen_init
 @dataclass(frozen=True, slots=True)
 class GnssMeasurement:
     """A GNSS fix prepared by the engine (noise already floored/capped, std 0/NaN rejected).

@@ -18,6 +18,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from navd.model import topics
+from navd.model.fast_init import fast_frozen_init
 from navd.model.schema import decode, encode, from_dict, json_schema, message, spec, to_dict, validate
 
 NAV_MODES = ("warming", "aligning", "navigating", "zvu", "outage", "degraded")
@@ -55,6 +56,7 @@ def ns_to_t(t_ns: int) -> float:
 
 
 @message("navd.ImuSample")
+@fast_frozen_init
 @dataclass(frozen=True, slots=True)
 class ImuSample:
     """One IMU sample: specific force, angular rate and magnetic field in the body (IMU) frame."""
@@ -70,6 +72,7 @@ class ImuSample:
 
 
 @message("navd.GnssFix")
+@fast_frozen_init
 @dataclass(frozen=True, slots=True)
 class GnssFix:
     """One GNSS epoch. quality 0 means no fix: then position fields are null, never 0/0."""
@@ -116,6 +119,7 @@ class GnssFix:
 
 
 @message("navd.WheelSpeed")
+@fast_frozen_init
 @dataclass(frozen=True, slots=True)
 class WheelSpeed:
     """Wheel speeds from the CAN bus, an OBD-II adapter (speed only) or a dataset, on the navd timeline."""
@@ -129,6 +133,7 @@ class WheelSpeed:
 
 
 @message("navd.NavStd")
+@fast_frozen_init
 @dataclass(frozen=True, slots=True)
 class NavStd:
     """One-sigma uncertainties of the navigation state."""
@@ -139,6 +144,7 @@ class NavStd:
 
 
 @message("navd.NavBiases")
+@fast_frozen_init
 @dataclass(frozen=True, slots=True)
 class NavBiases:
     """Estimated sensor biases (body frame; a filter fills what it models, zeros otherwise)."""
@@ -148,6 +154,7 @@ class NavBiases:
 
 
 @message("navd.NavState")
+@fast_frozen_init
 @dataclass(frozen=True, slots=True)
 class NavState:
     """The navigation solution published by the engine."""
@@ -171,6 +178,7 @@ class NavState:
 
 
 @message("navd.Event")
+@fast_frozen_init
 @dataclass(frozen=True, slots=True)
 class Event:
     """Something that happened: alignment done, ZVU start/end, GPS lost, a vehicle event, ..."""
@@ -183,6 +191,7 @@ class Event:
 
 
 @message("navd.Diagnostics")
+@fast_frozen_init
 @dataclass(frozen=True, slots=True)
 class Diagnostics:
     """Per-device state and counters, and the engine's health."""
@@ -194,6 +203,7 @@ class Diagnostics:
 
 
 @message("navd.ReferencePose")
+@fast_frozen_init
 @dataclass(frozen=True, slots=True)
 class ReferencePose:
     """Reference truth from a dataset (e.g. an RTK-fixed solution)."""

@@ -121,6 +121,19 @@ def _default_engine(config: Config, name: str) -> Any:
     return Engine(config, name)
 
 
+def _preload(name: str) -> None:
+    """Import the engine and the filter's module before the clock starts: a process pays that once,
+    not per recording (and a study's first filter would otherwise carry it alone)."""
+    import importlib
+
+    from navd.estimation.engine import engine  # noqa: F401
+    from navd.estimation.filters.registry import FILTER_MODULES
+
+    module = FILTER_MODULES.get(name)
+    if module is not None:
+        importlib.import_module(module)
+
+
 class _EngineDriver:
     """Pushes samples and advances one engine on the step grid t_k = t0 + k * step_s."""
 
@@ -166,6 +179,7 @@ def run_filter(
 ) -> FilterResult:
     """The main run plus one forked run per outage; never raises for a filter's own failure."""
     factory = engine_factory or _default_engine
+    _preload(name)
     windows = sorted(windows)
     t_stop = min(inputs.t_end_s, max((o.end_s for o in windows), default=inputs.t_end_s) + MAIN_TAIL_S)
     total = (t_stop - inputs.t_start_s) + sum(o.length_s for o in windows)

@@ -377,12 +377,16 @@ class InsEkf:
         S = _dot(H, PHt) + R
         ratio = 0.0
         if gate_sd is not None:
-            r = y * y / (gate_sd * gate_sd * np.maximum(np.diag(S), gate_floor * gate_floor))
-            ratio = float(np.max(r))
+            # y_i^2 / (gate^2 max(S_ii, floor^2)) in python floats (numpy's per-call cost dominates at 1-3 rows)
+            g2, f2 = gate_sd * gate_sd, gate_floor * gate_floor
+            yl = y.tolist()
+            sd = S.diagonal().tolist()
+            r = [yi * yi / (g2 * (si if not si < f2 else f2)) for yi, si in zip(yl, sd, strict=True)]
+            ratio = max(r) if all(ri == ri for ri in r) else math.nan  # (a NaN wins, as np.max)
             if ratio > 1.0:
-                if not per_row or bool(np.all(r > 1.0)):
+                if not per_row or min(r) > 1.0:
                     return False, ratio
-                keep = r <= 1.0
+                keep = np.array([ri <= 1.0 for ri in r])
                 y, H, R = y[keep], H[keep], R[np.ix_(keep, keep)]
                 PHt = PHt[:, keep]
                 S = S[np.ix_(keep, keep)]
@@ -401,7 +405,10 @@ class InsEkf:
         """Symmetrise and keep the variances inside their floors and ceilings."""
         P = P + P.T
         P *= 0.5
-        d = P.diagonal().copy()
+        dv = P.diagonal()
+        if not (dv < self._floor).any() and not (dv > self._ceil).any():  # the usual case: all inside
+            return self._zero_disabled(P)
+        d = dv.copy()
         low = d < self._floor
         if low.any():
             P[np.diag_indices(NX)] = np.where(low, self._floor, d)
@@ -410,6 +417,10 @@ class InsEkf:
         if high.any():
             s = np.where(high, np.sqrt(self._ceil / np.maximum(d, 1e-300)), 1.0)
             P = P * s[:, None] * s[None, :]
+        return self._zero_disabled(P)
+
+    def _zero_disabled(self, P: np.ndarray) -> np.ndarray:
+        """The rows and columns of the states switched off by the configuration stay zero."""
         if not self.p.estimate_mounting:
             P[IM:IM + 2, :] = 0.0
             P[:, IM:IM + 2] = 0.0
@@ -436,11 +447,13 @@ class InsEkf:
         x.q = qnormalize(qmul(rotvec_to_quat(d[6], d[7], d[8]), x.q))
         p = self.p
         lg, la, ls = p.gyro_bias_limit_radps, p.accel_bias_limit_mps2, p.scale_limit
-        for i in range(3):
-            x.bg[i] = min(max(x.bg[i] + d[IBG + i], -lg), lg)
-            x.ba[i] = min(max(x.ba[i] + d[IBA + i], -la), la)
-            x.sg[i] = min(max(x.sg[i] + d[ISG + i], -ls), ls)
-            x.sa[i] = min(max(x.sa[i] + d[ISA + i], -ls), ls)
+        # min(max(v, -l), l) written out (the same comparisons as the builtins, NaN passes as there)
+        for arr, i0, lim in ((x.bg, IBG, lg), (x.ba, IBA, la), (x.sg, ISG, ls), (x.sa, ISA, ls)):
+            lo = -lim
+            for i in range(3):
+                v = arr[i] + d[i0 + i]
+                v = lo if lo > v else v
+                arr[i] = lim if lim < v else v
         x.s_odo = min(max(x.s_odo + d[ISO], -0.2), 0.2)
         if p.estimate_gnss_vel_delay:
             x.vel_delay = min(max(x.vel_delay + d[ID], 0.0), VEL_DELAY_MAX_S)
