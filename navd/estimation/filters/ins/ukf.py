@@ -31,6 +31,7 @@ _SKEW_SRC = np.array((2, 1, 2, 0, 1, 0))  # ... the vector component each holds
 _SKEW_SIGN = np.array((-1.0, 1.0, 1.0, -1.0, -1.0, 1.0))  # (x -1.0 is an exact negation)
 _ROT1 = np.array((1, 2, 0))
 _ROT2 = np.array((2, 0, 1))
+assert (IBA, ISG, ISA) == (IBG + 3, IBG + 6, IBG + 9)  # _propagate_points takes the sensor errors as one block
 
 
 def _skew_batch(v: np.ndarray) -> np.ndarray:
@@ -125,19 +126,15 @@ class InsUkfCore(InsEkf):
         lon = x0.lon - X[:, IP + 1] / ((rn + x0.h) * math.cos(x0.lat))
         h = x0.h + X[:, IP + 2]
         v = np.asarray(x0.v)[None, :] - X[:, IV:IV + 3]
-        C = _rodrigues_batch(X[:, IA:IA + 3]) @ C0
-        bg0, ba0, sg0, sa0 = np.asarray(x0.bg), np.asarray(x0.ba), np.asarray(x0.sg), np.asarray(x0.sa)
-        bg = bg0[None, :] + X[:, IBG:IBG + 3]
-        ba = ba0[None, :] + X[:, IBA:IBA + 3]
-        sg = sg0[None, :] + X[:, ISG:ISG + 3]
-        sa = sa0[None, :] + X[:, ISA:ISA + 3]
+        # the four sensor-error groups side by side (IBG, IBA, ISG, ISA are consecutive): one operation
+        # where there were four, element by element the same
+        e0 = np.array(x0.bg + x0.ba + x0.sg + x0.sa)  # nominal bg, ba, sg, sa
+        e = e0[None, :] + X[:, IBG:ISA + 3]
         # the same raw increments, compensated with each point's sensor errors
         # (the accumulated increments are already compensated with the nominal values)
-        raw_th = dth * (1.0 + sg0) + bg0 * dt
-        raw_v = dv * (1.0 + sa0) + ba0 * dt
-        th = (raw_th[None, :] - bg * dt) / (1.0 + sg)
-        dvb = (raw_v[None, :] - ba * dt) / (1.0 + sa)
-        dvb = dvb + 0.5 * _cross_rows(th, dvb)
+        raw = np.concatenate((dth, dv)) * (1.0 + e0[6:]) + e0[:6] * dt
+        thv = (raw[None, :] - e[:, :6] * dt) / (1.0 + e[:, 6:])
+        th, dvb = thv[:, :3], thv[:, 3:]
 
         sl, cl = np.sin(lat), np.cos(lat)  # (each subexpression once: the same arrays as before)
         s2 = sl ** 2
@@ -151,6 +148,11 @@ class InsUkfCore(InsEkf):
         wen = np.empty((m, 3))
         wen[:, 0], wen[:, 1], wen[:, 2] = v[:, 1] / RNh, -v[:, 0] / RMh, -v[:, 1] * np.tan(lat) / RNh
         win = wie + wen
+        # the three rotations of every point in one batch (row by row the same operations, so the
+        # same bits as three calls; numpy's per-call cost is most of it at 55 x 3)
+        R = _rodrigues_batch(np.concatenate((X[:, IA:IA + 3], -win * dt, th)))
+        C = R[:m] @ C0
+        dvb = dvb + 0.5 * _cross_rows(th, dvb)
         g0 = earth.gravity_mps2(x0.lat, x0.h)
         g = g0 + (earth.gravity_mps2(x0.lat, x0.h + 1.0) - g0) * (h - x0.h)
         fn = np.einsum("kij,kj->ki", C, dvb)
@@ -161,7 +163,7 @@ class InsUkfCore(InsEkf):
         h1 = h - vm[:, 2] * dt
         lat1 = lat + vm[:, 0] / RMh * dt
         lon1 = lon + vm[:, 1] / (RNh * cl) * dt
-        C1 = _rodrigues_batch(-win * dt) @ C @ _rodrigues_batch(th)
+        C1 = R[m:2 * m] @ C @ R[2 * m:]
         # errors relative to the propagated nominal (point 0 is the unperturbed state)
         Y = np.zeros_like(X)
         rm1, rn1 = earth.radii(float(lat1[0]))
