@@ -47,7 +47,8 @@ def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _rodrigues_batch(phi: np.ndarray) -> np.ndarray:
     """exp([phi x]) for each row of phi, shape (n, 3, 3)."""
-    a = np.sqrt(np.add.reduce(phi * phi, axis=1))  # np.linalg.norm(phi, axis=1)
+    p2 = phi * phi
+    a = np.sqrt(p2[:, 0] + p2[:, 1] + p2[:, 2])  # np.linalg.norm(phi, axis=1): its sum of 3, in its order
     small = a < 1e-10
     a_safe = np.where(small, 1.0, a)
     K = _skew_batch(phi / a_safe[:, None])
@@ -72,6 +73,7 @@ class InsUkfCore(InsEkf):
         self._wm, self._wc = wm, wc
         self._x0: Nominal | None = None
         self._jitter = 1e-18 * np.eye(n)  # keeps the Cholesky factor of a semi-definite P defined
+        self._gm_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
 
     def predict(self, dth_raw, dv_raw, dt):  # type: ignore[no-untyped-def]
         if self._x0 is None:
@@ -98,23 +100,49 @@ class InsUkfCore(InsEkf):
             L = V * np.sqrt(np.maximum(w, 0.0))
             self._events_pending = True
         X = np.zeros((2 * n + 1, n))
-        X[1:n + 1] = self._gamma * L.T
-        X[n + 1:] = -self._gamma * L.T
+        gL = self._gamma * L.T
+        X[1:n + 1] = gL
+        X[n + 1:] = -gL  # (-g) x == -(g x): rounding is symmetric in the sign
         Y = self._propagate_points(x0, X, dth, dv, dt)
         mean = self._wm @ Y
         D = Y - mean
         P = (D.T * self._wc) @ D
         # GM decay of the sensor states and process noise
-        for i, tau in ((IBG, self.p.gyro_bias_tau_s), (IBA, self.p.accel_bias_tau_s), (ISG, self.p.gyro_scale_tau_s), (ISA, self.p.accel_scale_tau_s)):
-            e = math.exp(-dt / tau)
-            P[i:i + 3, :] *= e
-            P[:, i:i + 3] *= e
+        g1, g2 = self._gm_factors(dt)
+        P *= g1
+        P *= g2
         if self.hold_heading:
             # heading held at standstill: its error does not evolve (as in the EKF)
             P[IA + 2, :] = self.P[IA + 2, :]
             P[:, IA + 2] = self.P[:, IA + 2]
         P = self.add_process_noise(P, dt)
         self.P = 0.5 * (P + P.T)
+
+    def _gm_factors(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """The Gauss-Markov decay of the sensor-error rows and columns as two elementwise factors.
+
+        Decaying group by group (rows of a group, then its columns, groups in index order) multiplies
+        an entry of rows a and columns b first by the factor of the lower group, then by the higher
+        one; ``P * g1 * g2`` does the same multiplications in the same order (a factor 1.0 where a group
+        does not touch the entry: exact).  Cached per interval length (the engine's steps repeat a few)."""
+        f = self._gm_cache.get(dt)
+        if f is not None:
+            return f
+        e = np.ones(NX)
+        grp = np.full(NX, NX)  # group rank (index of its first state); NX: not a decaying state
+        p = self.p
+        for i, tau in ((IBG, p.gyro_bias_tau_s), (IBA, p.accel_bias_tau_s), (ISG, p.gyro_scale_tau_s),
+                       (ISA, p.accel_scale_tau_s)):
+            e[i:i + 3] = math.exp(-dt / tau)
+            grp[i:i + 3] = i
+        er, ec = np.broadcast_to(e[:, None], (NX, NX)), np.broadcast_to(e[None, :], (NX, NX))
+        gr, gc = grp[:, None], grp[None, :]
+        first = np.where(gr <= gc, er, ec)  # the lower group's factor (the row's when both are the same)
+        second = np.where(gr <= gc, ec, er)  # then the other's (1.0 where the entry has one group only)
+        if len(self._gm_cache) > 64:
+            self._gm_cache.clear()
+        self._gm_cache[dt] = f = (first, second)
+        return f
 
     def _propagate_points(self, x0: Nominal, X: np.ndarray, dth: np.ndarray, dv: np.ndarray, dt: float) -> np.ndarray:
         """Nonlinear propagation of error sigma points over one interval (vectorised)."""
