@@ -10,12 +10,21 @@ only NHC and the odometer see.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
 from navd.estimation.filters.ins import earth
 from navd.estimation.filters.ins.ekf import IA, IBG, IL, ILX, IM, IP, ISG, ISO, IV, NX, InsEkf, skew
 from navd.estimation.filters.ins.mechanization import Vec3
+
+
+def _cross(a: Sequence[float], b: Sequence[float]) -> np.ndarray:
+    """np.cross of two 3-vectors: its products and differences (the same bits) without its argument
+    handling, which costs ten times the arithmetic."""
+    a0, a1, a2 = (float(v) for v in a)
+    b0, b1, b2 = (float(v) for v in b)
+    return np.array((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0))
 
 
 def mount_dcm(pitch: float, yaw: float) -> np.ndarray:
@@ -53,7 +62,7 @@ def gnss_velocity(f: InsEkf, v_ned: np.ndarray, sigma_h: float, sigma_v: float |
     C = f.dcm()
     lb = np.asarray(f.p.antenna_lever_arm_m)
     w = np.asarray(f.last_omega_b)
-    wl_n = C @ np.cross(w, lb)
+    wl_n = C @ _cross(f.last_omega_b, f.p.antenna_lever_arm_m)
     v_pred = np.asarray(x.v) + wl_n
     H = np.zeros((3, NX))
     H[:, IV:IV + 3] = np.eye(3)
@@ -76,7 +85,7 @@ def vehicle_velocity(f: InsEkf) -> tuple[np.ndarray, np.ndarray]:
     v_n = np.asarray(x.v)
     lo = np.asarray(f.p.odo_lever_arm_m) + np.array((0.0, 0.0, x.lever_z))
     w = np.asarray(f.last_omega_b)
-    v_b = Cbn @ v_n + np.cross(w, lo)
+    v_b = Cbn @ v_n + _cross(f.last_omega_b, lo.tolist())
     # the estimated forward part acts in yaw only: the axle turns with the body, but it does not pitch with it
     # (the body pitches on its suspension about a point between the axles, not about the rear axle)
     lx = x.lever_x

@@ -395,7 +395,9 @@ class InsEkf:
         # Joseph form (I - KH) P (I - KH)^T + K R K^T expanded into rank-m terms (m = rows of H):
         # P - K (HP) - (PH^T) K^T + K (HPH^T + R) K^T, exact for any gain, without 25 x 25 products
         KA = _dot(K, PHt.T)
-        P = P - KA - KA.T + _dot(_dot(K, S), K.T)
+        P = P - KA
+        P -= KA.T  # (in place: the same sums left to right, two temporaries fewer)
+        P += _dot(_dot(K, S), K.T)
         self.P = self._condition(P)
         self.feedback(dx)
         self.n_updates += 1
