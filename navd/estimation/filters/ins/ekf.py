@@ -19,6 +19,7 @@ zero after each feedback), as in KF-GINS.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -220,7 +221,7 @@ class InsEkf:
         return s
 
     # ------------------------------------------------------------ time update
-    def predict(self, dth_raw: Vec3, dv_raw: Vec3, dt: float) -> None:
+    def predict(self, dth_raw: Sequence[float], dv_raw: Sequence[float], dt: float) -> None:
         """Mechanise one IMU interval (raw increments, body frame) and accumulate for the covariance."""
         if dt <= 0.0:
             return

@@ -136,7 +136,7 @@ class InsFilter(NavFilter):
         if dt <= 0.0 or not self.initialized:
             self.t = float(step.t)
             return
-        self.kf.predict(tuple(step.dtheta_rad.tolist()), tuple(step.dv_mps.tolist()), dt)  # python floats
+        self.kf.predict(step.dtheta_rad.tolist(), step.dv_mps.tolist(), dt)  # python floats
         self.t = float(step.t)
         x = self.kf.x
         self._vhist.add(self.t, x.v)

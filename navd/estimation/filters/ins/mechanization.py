@@ -10,6 +10,7 @@ Coriolis and normal gravity.  Two-sample coning (attitude) and sculling
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from navd.estimation.filters.ins import earth
@@ -56,7 +57,7 @@ class Nominal:
         )
 
 
-def compensate(x: Nominal, dth: Vec3, dv: Vec3, dt: float) -> tuple[Vec3, Vec3]:
+def compensate(x: Nominal, dth: Sequence[float], dv: Sequence[float], dt: float) -> tuple[Vec3, Vec3]:
     """Remove estimated bias and scale factor from raw increments."""
     bg, ba, sg, sa = x.bg, x.ba, x.sg, x.sa
     return (
@@ -79,16 +80,15 @@ def mechanise(x: Nominal, dth: Vec3, dv: Vec3, dt: float, coning: bool = True, c
     win = (wie[0] + wen[0], wie[1] + wen[1], wie[2] + wen[2])
 
     if coning and x.have_prev:
-        cp, sp = x.dth_prev, x.dv_prev
-        c1 = cross(cp, dth)
-        phi = (dth[0] + c1[0] / 12.0, dth[1] + c1[1] / 12.0, dth[2] + c1[2] / 12.0)
-        r = cross(dth, dv)
-        s1 = cross(cp, dv)
-        s2 = cross(sp, dth)
+        # the cross products written out (rotations.cross's expressions: the same bits, no calls)
+        (p0, p1, p2), (q0, q1, q2) = x.dth_prev, x.dv_prev
+        a0, a1, a2 = dth
+        b0, b1, b2 = dv
+        phi = (a0 + (p1 * a2 - p2 * a1) / 12.0, a1 + (p2 * a0 - p0 * a2) / 12.0, a2 + (p0 * a1 - p1 * a0) / 12.0)
         dvb = (
-            dv[0] + 0.5 * r[0] + (s1[0] + s2[0]) / 12.0,
-            dv[1] + 0.5 * r[1] + (s1[1] + s2[1]) / 12.0,
-            dv[2] + 0.5 * r[2] + (s1[2] + s2[2]) / 12.0,
+            b0 + 0.5 * (a1 * b2 - a2 * b1) + ((p1 * b2 - p2 * b1) + (q1 * a2 - q2 * a1)) / 12.0,
+            b1 + 0.5 * (a2 * b0 - a0 * b2) + ((p2 * b0 - p0 * b2) + (q2 * a0 - q0 * a2)) / 12.0,
+            b2 + 0.5 * (a0 * b1 - a1 * b0) + ((p0 * b1 - p1 * b0) + (q0 * a1 - q1 * a0)) / 12.0,
         )
     else:
         phi = dth
