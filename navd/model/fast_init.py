@@ -25,17 +25,13 @@ def fast_frozen_init(cls: type[T]) -> type[T]:
     if params is None or not params.frozen or "__slots__" not in cls.__dict__:
         raise TypeError(f"{cls.__name__}: fast_frozen_init is for frozen, slotted dataclasses")
     fields = [f for f in dataclasses.fields(cls) if f.init]  # type: ignore[arg-type]
-    if any(f._field_type is not dataclasses._FIELD for f in fields):  # type: ignore[attr-defined]
-        raise TypeError(f"{cls.__name__}: InitVar / ClassVar fields are not supported")
+    if any(f._field_type is not dataclasses._FIELD or f.kw_only for f in fields):  # type: ignore[attr-defined]
+        raise TypeError(f"{cls.__name__}: InitVar / ClassVar / keyword-only fields are not supported")
     ns: dict[str, Any] = {"_HAS_FACTORY": _HAS_FACTORY}
     args, body = [], []
-    kw_only = False
     for f in fields:
         setter = f"_set_{f.name}"
         ns[setter] = getattr(cls, f.name).__set__
-        if f.kw_only and not kw_only:
-            args.append("*")
-            kw_only = True
         if f.default is not dataclasses.MISSING:
             ns[f"_dflt_{f.name}"] = f.default
             args.append(f"{f.name}=_dflt_{f.name}")
