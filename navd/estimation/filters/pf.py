@@ -59,6 +59,7 @@ class ParticleCore:
         self.on_reset: Callable[[str], None] | None = None
         self._q_ref: np.ndarray | None = None
         self._q_sqrt = np.zeros((n_state, n_state))
+        self._q_roots: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     @staticmethod
     def _sqrt(P: np.ndarray) -> np.ndarray:
@@ -87,9 +88,15 @@ class ParticleCore:
         self.P = (d.T * w) @ d
 
     def predict(self, fx: Callable[[np.ndarray], np.ndarray], Q: np.ndarray) -> None:
-        # the model's Q matrices are cached per dt and never modified in place: so is their root
+        # the model's Q matrices are cached per dt and never modified in place: so is their root, per
+        # matrix (the steps' dt alternate between a few values: the last one alone missed every other time)
         if Q is not self._q_ref:
-            self._q_ref, self._q_sqrt = Q, self._sqrt(Q)
+            hit = self._q_roots.get(id(Q))
+            if hit is None or hit[0] is not Q:
+                if len(self._q_roots) > 64:
+                    self._q_roots.clear()
+                hit = self._q_roots[id(Q)] = (Q, self._sqrt(Q))  # (Q kept: its id stays its own)
+            self._q_ref, self._q_sqrt = Q, hit[1]
         L = self._q_sqrt
         self.X = fx(self.X) + self.rng.standard_normal((self.N, self.n)) @ L.T
         for i in self.angles:
