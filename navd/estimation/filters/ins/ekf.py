@@ -22,6 +22,7 @@ zero after each feedback), as in KF-GINS.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -45,6 +46,9 @@ VEL_DELAY_MAX_S = 0.5  # the lag estimate is kept in [0, this]
 VEL_DELAY_RW_S_SQRTS = 1e-3  # random walk of the lag (receiver settings rarely change)
 TIME_OFFSET_MAX_S = 1.0  # the time offset estimate is kept in +- this
 TIME_OFFSET_RW_S_SQRTS = 1e-4  # random walk of it (clock drift between IMU and receiver time stamps)
+
+
+_dot = np.dot
 
 
 def skew(v: Vec3 | np.ndarray) -> np.ndarray:
@@ -230,7 +234,7 @@ class InsEkf:
         return s
 
     # ------------------------------------------------------------ time update
-    def predict(self, dth_raw: Vec3, dv_raw: Vec3, dt: float) -> None:
+    def predict(self, dth_raw: Sequence[float], dv_raw: Sequence[float], dt: float) -> None:
         """Mechanise one IMU interval (raw increments, body frame) and accumulate for the covariance."""
         if dt <= 0.0:
             return
@@ -284,7 +288,8 @@ class InsEkf:
         if self.hold_heading:
             Phi[IA + 2, :] = 0.0
             Phi[IA + 2, IA + 2] = 1.0
-        self.P = self.add_process_noise(Phi @ self.P @ Phi.T, dt)
+        # np.dot: the same BLAS product as Phi @ P @ Phi.T (the same bits) without matmul's ufunc overhead
+        self.P = self.add_process_noise(_dot(_dot(Phi, self.P), Phi.T), dt)
 
     def add_process_noise(self, P: np.ndarray, dt: float) -> np.ndarray:
         """Add the discrete process noise of an interval dt to P (in place) and return it.
@@ -326,11 +331,14 @@ class InsEkf:
         return P
 
     def transition(self, w_b: Vec3, f_b: Vec3, dt: float) -> np.ndarray:
-        """First-order discrete transition I + F dt of the error state.
+        """First-order discrete transition I + F dt of the error state."""
+        F = self._F
+        F.reshape(-1)[self._f_idx] = self._f_values(w_b, f_b)
+        return self._I + F * dt
 
-        The entries that change are computed as python floats and written with one
-        scatter (``_f_idx``); the constant ones were set once.
-        """
+    def _f_values(self, w_b: Vec3, f_b: Vec3) -> list[float]:
+        """The entries of F that change, as python floats in the order of ``_f_idx``; the constant
+        ones were set once."""
         x = self.x
         lat, h = x.lat, x.h
         vn, ve, vd = x.v
@@ -364,9 +372,7 @@ class InsEkf:
             -c2[0] * g0, -c2[1] * g1, -c2[2] * g2,
             2.0 * g / (math.sqrt(rm * rn) + h), -W * sl / rmh, -W * cl / rmh,
         ]
-        F = self._F
-        F.reshape(-1)[self._f_idx] = vals
-        return self._I + F * dt
+        return vals
 
     # ------------------------------------------------------ measurement update
     def update(self, y: np.ndarray, H: np.ndarray, R: np.ndarray, gate_sd: float | None, per_row: bool = False,
@@ -381,25 +387,31 @@ class InsEkf:
         """
         self.flush_covariance()
         P = self.P
-        PHt = P @ H.T
-        S = H @ PHt + R
+        PHt = _dot(P, H.T)  # (np.dot: matmul's BLAS call, the same bits, less overhead)
+        S = _dot(H, PHt) + R
         ratio = 0.0
         if gate_sd is not None:
-            r = y * y / (gate_sd * gate_sd * np.maximum(np.diag(S), gate_floor * gate_floor))
-            ratio = float(np.max(r))
+            # y_i^2 / (gate^2 max(S_ii, floor^2)) in python floats (numpy's per-call cost dominates at 1-3 rows)
+            g2, f2 = gate_sd * gate_sd, gate_floor * gate_floor
+            yl = y.tolist()
+            sd = S.diagonal().tolist()
+            r = [yi * yi / (g2 * (si if not si < f2 else f2)) for yi, si in zip(yl, sd, strict=True)]
+            ratio = max(r) if all(ri == ri for ri in r) else math.nan  # (a NaN wins, as np.max)
             if ratio > 1.0:
-                if not per_row or bool(np.all(r > 1.0)):
+                if not per_row or min(r) > 1.0:
                     return False, ratio
-                keep = r <= 1.0
+                keep = np.array([ri <= 1.0 for ri in r])
                 y, H, R = y[keep], H[keep], R[np.ix_(keep, keep)]
                 PHt = PHt[:, keep]
                 S = S[np.ix_(keep, keep)]
-        K = PHt @ _inv_small(S)
-        dx = K @ y
+        K = _dot(PHt, _inv_small(S))
+        dx = _dot(K, y)
         # Joseph form (I - KH) P (I - KH)^T + K R K^T expanded into rank-m terms (m = rows of H):
         # P - K (HP) - (PH^T) K^T + K (HPH^T + R) K^T, exact for any gain, without 25 x 25 products
-        KA = K @ PHt.T
-        P = P - KA - KA.T + K @ S @ K.T
+        KA = _dot(K, PHt.T)
+        P = P - KA
+        P -= KA.T  # (in place: the same sums left to right, two temporaries fewer)
+        P += _dot(_dot(K, S), K.T)
         self.P = self._condition(P)
         self.feedback(dx)
         self.n_updates += 1
@@ -409,7 +421,10 @@ class InsEkf:
         """Symmetrise and keep the variances inside their floors and ceilings."""
         P = P + P.T
         P *= 0.5
-        d = P.diagonal().copy()
+        dv = P.diagonal()
+        if not (dv < self._floor).any() and not (dv > self._ceil).any():  # the usual case: all inside
+            return self._zero_disabled(P)
+        d = dv.copy()
         low = d < self._floor
         if low.any():
             P[np.diag_indices(NX)] = np.where(low, self._floor, d)
@@ -418,6 +433,10 @@ class InsEkf:
         if high.any():
             s = np.where(high, np.sqrt(self._ceil / np.maximum(d, 1e-300)), 1.0)
             P = P * s[:, None] * s[None, :]
+        return self._zero_disabled(P)
+
+    def _zero_disabled(self, P: np.ndarray) -> np.ndarray:
+        """The rows and columns of the states switched off by the configuration stay zero."""
         if not self.p.estimate_mounting:
             P[IM:IM + 2, :] = 0.0
             P[:, IM:IM + 2] = 0.0
@@ -447,11 +466,13 @@ class InsEkf:
         x.q = qnormalize(qmul(rotvec_to_quat(d[6], d[7], d[8]), x.q))
         p = self.p
         lg, la, ls = p.gyro_bias_limit_radps, p.accel_bias_limit_mps2, p.scale_limit
-        for i in range(3):
-            x.bg[i] = min(max(x.bg[i] + d[IBG + i], -lg), lg)
-            x.ba[i] = min(max(x.ba[i] + d[IBA + i], -la), la)
-            x.sg[i] = min(max(x.sg[i] + d[ISG + i], -ls), ls)
-            x.sa[i] = min(max(x.sa[i] + d[ISA + i], -ls), ls)
+        # min(max(v, -l), l) written out (the same comparisons as the builtins, NaN passes as there)
+        for arr, i0, lim in ((x.bg, IBG, lg), (x.ba, IBA, la), (x.sg, ISG, ls), (x.sa, ISA, ls)):
+            lo = -lim
+            for i in range(3):
+                v = arr[i] + d[i0 + i]
+                v = lo if lo > v else v
+                arr[i] = lim if lim < v else v
         x.s_odo = min(max(x.s_odo + d[ISO], -0.2), 0.2)
         if p.estimate_gnss_vel_delay:
             x.vel_delay = min(max(x.vel_delay + d[ID], 0.0), VEL_DELAY_MAX_S)

@@ -31,6 +31,7 @@ _SKEW_SRC = np.array((2, 1, 2, 0, 1, 0))  # ... the vector component each holds
 _SKEW_SIGN = np.array((-1.0, 1.0, 1.0, -1.0, -1.0, 1.0))  # (x -1.0 is an exact negation)
 _ROT1 = np.array((1, 2, 0))
 _ROT2 = np.array((2, 0, 1))
+assert (IBA, ISG, ISA) == (IBG + 3, IBG + 6, IBG + 9)  # _propagate_points takes the sensor errors as one block
 
 
 def _skew_batch(v: np.ndarray) -> np.ndarray:
@@ -46,7 +47,8 @@ def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _rodrigues_batch(phi: np.ndarray) -> np.ndarray:
     """exp([phi x]) for each row of phi, shape (n, 3, 3)."""
-    a = np.sqrt(np.add.reduce(phi * phi, axis=1))  # np.linalg.norm(phi, axis=1)
+    p2 = phi * phi
+    a = np.sqrt(p2[:, 0] + p2[:, 1] + p2[:, 2])  # np.linalg.norm(phi, axis=1): its sum of 3, in its order
     small = a < 1e-10
     a_safe = np.where(small, 1.0, a)
     K = _skew_batch(phi / a_safe[:, None])
@@ -71,6 +73,7 @@ class InsUkfCore(InsEkf):
         self._wm, self._wc = wm, wc
         self._x0: Nominal | None = None
         self._jitter = 1e-18 * np.eye(n)  # keeps the Cholesky factor of a semi-definite P defined
+        self._gm_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
 
     def predict(self, dth_raw, dv_raw, dt):  # type: ignore[no-untyped-def]
         if self._x0 is None:
@@ -97,23 +100,49 @@ class InsUkfCore(InsEkf):
             L = V * np.sqrt(np.maximum(w, 0.0))
             self._events_pending = True
         X = np.zeros((2 * n + 1, n))
-        X[1:n + 1] = self._gamma * L.T
-        X[n + 1:] = -self._gamma * L.T
+        gL = self._gamma * L.T
+        X[1:n + 1] = gL
+        X[n + 1:] = -gL  # (-g) x == -(g x): rounding is symmetric in the sign
         Y = self._propagate_points(x0, X, dth, dv, dt)
         mean = self._wm @ Y
         D = Y - mean
         P = (D.T * self._wc) @ D
         # GM decay of the sensor states and process noise
-        for i, tau in ((IBG, self.p.gyro_bias_tau_s), (IBA, self.p.accel_bias_tau_s), (ISG, self.p.gyro_scale_tau_s), (ISA, self.p.accel_scale_tau_s)):
-            e = math.exp(-dt / tau)
-            P[i:i + 3, :] *= e
-            P[:, i:i + 3] *= e
+        g1, g2 = self._gm_factors(dt)
+        P *= g1
+        P *= g2
         if self.hold_heading:
             # heading held at standstill: its error does not evolve (as in the EKF)
             P[IA + 2, :] = self.P[IA + 2, :]
             P[:, IA + 2] = self.P[:, IA + 2]
         P = self.add_process_noise(P, dt)
         self.P = 0.5 * (P + P.T)
+
+    def _gm_factors(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """The Gauss-Markov decay of the sensor-error rows and columns as two elementwise factors.
+
+        Decaying group by group (rows of a group, then its columns, groups in index order) multiplies
+        an entry of rows a and columns b first by the factor of the lower group, then by the higher
+        one; ``P * g1 * g2`` does the same multiplications in the same order (a factor 1.0 where a group
+        does not touch the entry: exact).  Cached per interval length (the engine's steps repeat a few)."""
+        f = self._gm_cache.get(dt)
+        if f is not None:
+            return f
+        e = np.ones(NX)
+        grp = np.full(NX, NX)  # group rank (index of its first state); NX: not a decaying state
+        p = self.p
+        for i, tau in ((IBG, p.gyro_bias_tau_s), (IBA, p.accel_bias_tau_s), (ISG, p.gyro_scale_tau_s),
+                       (ISA, p.accel_scale_tau_s)):
+            e[i:i + 3] = math.exp(-dt / tau)
+            grp[i:i + 3] = i
+        er, ec = np.broadcast_to(e[:, None], (NX, NX)), np.broadcast_to(e[None, :], (NX, NX))
+        gr, gc = grp[:, None], grp[None, :]
+        first = np.where(gr <= gc, er, ec)  # the lower group's factor (the row's when both are the same)
+        second = np.where(gr <= gc, ec, er)  # then the other's (1.0 where the entry has one group only)
+        if len(self._gm_cache) > 64:
+            self._gm_cache.clear()
+        self._gm_cache[dt] = f = (first, second)
+        return f
 
     def _propagate_points(self, x0: Nominal, X: np.ndarray, dth: np.ndarray, dv: np.ndarray, dt: float) -> np.ndarray:
         """Nonlinear propagation of error sigma points over one interval (vectorised)."""
@@ -125,19 +154,15 @@ class InsUkfCore(InsEkf):
         lon = x0.lon - X[:, IP + 1] / ((rn + x0.h) * math.cos(x0.lat))
         h = x0.h + X[:, IP + 2]
         v = np.asarray(x0.v)[None, :] - X[:, IV:IV + 3]
-        C = _rodrigues_batch(X[:, IA:IA + 3]) @ C0
-        bg0, ba0, sg0, sa0 = np.asarray(x0.bg), np.asarray(x0.ba), np.asarray(x0.sg), np.asarray(x0.sa)
-        bg = bg0[None, :] + X[:, IBG:IBG + 3]
-        ba = ba0[None, :] + X[:, IBA:IBA + 3]
-        sg = sg0[None, :] + X[:, ISG:ISG + 3]
-        sa = sa0[None, :] + X[:, ISA:ISA + 3]
+        # the four sensor-error groups side by side (IBG, IBA, ISG, ISA are consecutive): one operation
+        # where there were four, element by element the same
+        e0 = np.array(x0.bg + x0.ba + x0.sg + x0.sa)  # nominal bg, ba, sg, sa
+        e = e0[None, :] + X[:, IBG:ISA + 3]
         # the same raw increments, compensated with each point's sensor errors
         # (the accumulated increments are already compensated with the nominal values)
-        raw_th = dth * (1.0 + sg0) + bg0 * dt
-        raw_v = dv * (1.0 + sa0) + ba0 * dt
-        th = (raw_th[None, :] - bg * dt) / (1.0 + sg)
-        dvb = (raw_v[None, :] - ba * dt) / (1.0 + sa)
-        dvb = dvb + 0.5 * _cross_rows(th, dvb)
+        raw = np.concatenate((dth, dv)) * (1.0 + e0[6:]) + e0[:6] * dt
+        thv = (raw[None, :] - e[:, :6] * dt) / (1.0 + e[:, 6:])
+        th, dvb = thv[:, :3], thv[:, 3:]
 
         sl, cl = np.sin(lat), np.cos(lat)  # (each subexpression once: the same arrays as before)
         s2 = sl ** 2
@@ -151,6 +176,11 @@ class InsUkfCore(InsEkf):
         wen = np.empty((m, 3))
         wen[:, 0], wen[:, 1], wen[:, 2] = v[:, 1] / RNh, -v[:, 0] / RMh, -v[:, 1] * np.tan(lat) / RNh
         win = wie + wen
+        # the three rotations of every point in one batch (row by row the same operations, so the
+        # same bits as three calls; numpy's per-call cost is most of it at 55 x 3)
+        R = _rodrigues_batch(np.concatenate((X[:, IA:IA + 3], -win * dt, th)))
+        C = R[:m] @ C0
+        dvb = dvb + 0.5 * _cross_rows(th, dvb)
         g0 = earth.gravity_mps2(x0.lat, x0.h)
         g = g0 + (earth.gravity_mps2(x0.lat, x0.h + 1.0) - g0) * (h - x0.h)
         fn = np.einsum("kij,kj->ki", C, dvb)
@@ -161,7 +191,7 @@ class InsUkfCore(InsEkf):
         h1 = h - vm[:, 2] * dt
         lat1 = lat + vm[:, 0] / RMh * dt
         lon1 = lon + vm[:, 1] / (RNh * cl) * dt
-        C1 = _rodrigues_batch(-win * dt) @ C @ _rodrigues_batch(th)
+        C1 = R[m:2 * m] @ C @ R[2 * m:]
         # errors relative to the propagated nominal (point 0 is the unperturbed state)
         Y = np.zeros_like(X)
         rm1, rn1 = earth.radii(float(lat1[0]))
