@@ -98,6 +98,35 @@ def test_state_time_is_the_newest_imu_and_t_fused_the_horizon() -> None:
     assert abs(len(_states(out)) - 50 * drive.t_imu[-1]) < 3
 
 
+def test_predictor_removes_gravity_at_the_imu_frames_pitch() -> None:
+    """A filter that estimates a residual mounting pitch publishes the vehicle's pitch, but the buffered
+    forward specific force is along the IMU steps' axis, whose pitch differs by that residual: at
+    constant speed on a level road a 7 deg nose-up IMU reads g sin(7 deg) forward, which must not turn
+    into 0.36 m/s of acceleration over the 0.3 s horizon."""
+    from navd.estimation.base import NavSolution
+    from navd.estimation.engine.predictor import OutputPredictor
+    from navd.estimation.geo import LocalFrame
+    from navd.estimation.imu_steps import ImuHistory
+    from navd.model.constants import STANDARD_GRAVITY_MPS2
+
+    imu_pitch = math.radians(7.0)
+    hist = ImuHistory()
+    for k in range(41):
+        hist.push(10.0 + 0.01 * k, STANDARD_GRAVITY_MPS2 * math.sin(imu_pitch), 0.0)
+    origin = LocalFrame(40.0, -105.0, 1600.0)
+    eye = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    speeds = {}
+    for body_pitch in (None, imu_pitch):
+        sol = NavSolution(t=10.0, pos_enu_m=np.zeros(3), vel_enu_mps=np.array((0.0, 10.0, 0.0)), roll_rad=0.0,
+                          pitch_rad=0.0, heading_rad=0.0, pos_std_m=1.0, vel_std_mps=0.1, heading_std_rad=0.01,
+                          body_pitch_rad=body_pitch)
+        st = OutputPredictor(eye, "ins").state(sol, 10.0, 10.3, hist, False, origin, "navigating")
+        speeds[body_pitch] = st.speed_mps
+    assert speeds[imu_pitch] == pytest.approx(10.0, abs=1e-9)
+    # without the IMU frame's pitch the vehicle's level pitch leaves the whole g sin(7 deg) x 0.3 s
+    assert speeds[None] - 10.0 == pytest.approx(0.3 * STANDARD_GRAVITY_MPS2 * math.sin(imu_pitch), rel=1e-6)
+
+
 def test_gnss_fix_splits_the_imu_interval_at_its_epoch() -> None:
     drive = _drive(5)
     samples = []

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from navd.analysis.metrics import score_window
+from navd.analysis.metrics import interpolate, score_window
 from navd.data import bundled_drive_path
 from navd.study import evaluate
 from navd.study.outages import Outage
@@ -22,7 +22,8 @@ T_END_S = 215.0
 OUTAGE_S = (150.0, 180.0)
 HOLD_AFTER_S = 1.5
 POS_MAX_30S_M = 8.0  # through the Engine: 5.5 m
-VEL_RMSE_30S_KMH = 1.6  # 1.05 km/h
+VEL_RMSE_30S_KMH = 1.6  # 0.86 km/h
+VEL_RMSE_WITH_GNSS_KMH = 0.7  # 0.42 km/h
 
 
 @pytest.fixture(scope="module")
@@ -52,6 +53,15 @@ def test_outage_and_gnss_on_the_real_drive(result: tuple[evaluate.Inputs, evalua
     assert r.main is not None
     g = score_window(r.main, inp.reference, inp.t_start_s + 60.0, inp.t_start_s + OUTAGE_S[0])
     assert g.pos_rmse_m is not None and g.pos_rmse_m < 2.0, g.pos_rmse_m
+    # the published state is the fused one carried 0.3 s ahead by the output predictor: its velocity
+    # follows the reference to the GNSS velocity noise (0.42 km/h), with no speed bias (+0.003 m/s).
+    # The stored mounting is axis-aligned, so the IMU's ~7 deg pitch lives in the residual mounting
+    # state: gravity removed at the vehicle's pitch instead of the IMU frame's made 1.23 km/h, -0.31 m/s
+    assert g.vel_rmse_kmh is not None and g.vel_rmse_kmh < VEL_RMSE_WITH_GNSS_KMH, g.vel_rmse_kmh
+    w = r.main.window(inp.t_start_s + 60.0, inp.t_start_s + OUTAGE_S[0])
+    ref_w, ok = interpolate(inp.reference, w.t_s)
+    speed_bias = float(np.mean(w.speed_mps[ok] - ref_w.speed_mps[ok]))
+    assert abs(speed_bias) < 0.05, speed_bias
 
 
 def test_the_stop_holds_position_and_heading(result: tuple[evaluate.Inputs, evaluate.FilterResult]) -> None:

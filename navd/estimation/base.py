@@ -231,6 +231,10 @@ class NavSolution:
     alt_m: float | None = None
     distance_m: float | None = None
     extra: dict[str, float] = field(default_factory=dict)
+    # pitch of the frame the IMU steps arrive in (the engine's mounted frame), when it differs from the
+    # published vehicle pitch (a filter that estimates a residual mounting pitch): the output predictor
+    # removes gravity from that frame's forward specific force with it (None: pitch_rad)
+    body_pitch_rad: float | None = None
 
 
 class FilterParams:

@@ -46,7 +46,11 @@ class OutputPredictor:
         if dtp > 0 and not stationary:
             i_f, i_w = hist.integrals(t_f, t_out)
             dpsi = i_w - g3[2] * dtp
-            ab = a3[0] + STANDARD_GRAVITY_MPS2 * math.sin(sol.pitch_rad)
+            # f_x is along the IMU steps' forward axis: gravity leaks into it by that axis' pitch, which
+            # differs from the vehicle's by a residual mounting pitch the filter estimates (6.7 deg
+            # on drive_0708 without a configured mounting: 1.1 m/s^2, 0.33 m/s over 0.3 s)
+            pitch_f = sol.pitch_rad if sol.body_pitch_rad is None else sol.body_pitch_rad
+            ab = a3[0] + STANDARD_GRAVITY_MPS2 * math.sin(pitch_f)
             dv = i_f - ab * dtp
             v = math.hypot(ve, vn)
             course = math.atan2(ve, vn) if v > SPEED_MIN_MPS else psi

@@ -620,6 +620,8 @@ class InsFilter(NavFilter):
             alt_m=h,
             distance_m=self.distance_m,
             extra=self._extra(d),
+            # the body frame's (the IMU steps' frame): pitch_rad is the vehicle's, mounting-corrected
+            body_pitch_rad=math.atan2(-c2[0], math.hypot(c2[1], c2[2])),
         )
 
     def extra(self) -> dict[str, float]:
