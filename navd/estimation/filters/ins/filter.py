@@ -42,6 +42,7 @@ HEADING_UNKNOWN_RAD = 30.0 * DEG_TO_RAD  # above this heading std the filter ali
 PULL_ACCEL_MPS2 = 0.35  # 0.2 s mean horizontal acceleration that releases the standstill holds
 PULL_YAW_RATE_RADPS = 1.0 * DEG_TO_RAD  # ... or 0.2 s mean yaw rate
 MOUNT_GNSS_LOST_S = 1.5  # no accepted GNSS position for this long: GNSS counts as lost (coarse mounting)
+ZARU_MIN_WINDOW_S = 0.1  # a zero-rate update averages at least this long a standstill's rates
 
 
 def _result(kind: str, accepted: bool, ratio: float, y: np.ndarray | None = None, nis: float = 0.0) -> UpdateResult:
@@ -391,15 +392,17 @@ class InsFilter(NavFilter):
         """Zero angular rate (learns the 3-axis gyro bias) and heading hold while stopped."""
         if not self.initialized or self._moving_veto or self._speed_veto:
             return _result("zvu.rate", False, 0.0)
-        sig = [std_radps] * 3
-        if self._rate_dt > 0.0:
-            T = self._rate_dt
-            w = (self._rate_sum[0] / T, self._rate_sum[1] / T, self._rate_sum[2] / T)
-            # vibration: the std of the mean rate over the window, per axis (never below std_radps)
-            n = max(self._rate_n, 1)
-            sig = [max(std_radps, 2.0 * math.sqrt(max(self._rate_sq[i] / T - w[i] * w[i], 0.0) / n)) for i in range(3)]
-        else:
-            w = self.kf.last_omega_b
+        if self._rate_dt < ZARU_MIN_WINDOW_S:
+            # the first update of a stop comes one step after it started: one step's rate (the idle
+            # vibration, +-2600 deg/h on the bundled drive's pitch axis) is no mean and shows no
+            # spread, and at std_radps it moved that gyro bias by 200-570 deg/h at the stop 261 s in.
+            # The rates accumulate on; the next update averages them
+            return _result("zvu.rate", False, 0.0)
+        T = self._rate_dt
+        w = (self._rate_sum[0] / T, self._rate_sum[1] / T, self._rate_sum[2] / T)
+        # vibration: the std of the mean rate over the window, per axis (never below std_radps)
+        n = max(self._rate_n, 1)
+        sig = [max(std_radps, 2.0 * math.sqrt(max(self._rate_sq[i] / T - w[i] * w[i], 0.0) / n)) for i in range(3)]
         self._rate_sum = [0.0, 0.0, 0.0]
         self._rate_sq = [0.0, 0.0, 0.0]
         self._rate_dt = 0.0
