@@ -128,3 +128,37 @@ def test_a_standstill_is_refused_while_the_ins_moves_or_brakes() -> None:
     t = _drive(flt, t, 2.0, 0.0, yaw, lat, True)  # stopped: the standstill starts, the ZVU holds it
     assert flt.stationary and flt.counters.get("zvu.velocity.accepted", 0) >= 5
     assert float(np.hypot(*flt.solution().vel_enu_mps[:2])) < 0.05
+
+
+def test_the_first_zero_rate_update_of_a_stop_waits_for_a_mean() -> None:
+    """The engine's first zero-rate update comes one step into a stop: one step's rate (here the idle
+    vibration's -2600 deg/h pitch-rate sample the bundled drive shows at its stop 261 s in) is no mean
+    and must not move the gyro bias; the next update, 0.2 s on, averages the steps since the stop began."""
+    p = InsParams()
+    flt = InsFilter(_setup(p))
+    lat = math.radians(40.0)
+    flt.initialize_nominal(0.0, Nominal(lat=lat, lon=math.radians(-105.0), h=1600.0, q=euler_to_quat(0.0, 0.0, 1.2)),
+                           flt.kf.default_sigmas(1.0, 0.1, 0.5 * DEG, 1.0 * DEG, 0.03 * DEG))
+    C = np.array(euler_to_dcm(0.0, 0.0, 1.2))
+    f_b = C.T @ np.array((0.0, 0.0, -earth.gravity_mps2(lat, 1600.0)))
+    w_b = C.T @ np.array(earth.omega_ie_n(lat))
+    spike = np.array((0.0, -2600.0 / 3600.0, 0.0)) * DEG
+    z = np.zeros(3)
+    dt = 0.02
+    bg0 = float(flt.kf.x.bg[1])
+    flt.set_stationary(dt, True)
+    w = w_b + spike
+    flt.predict(ImuStep(dt, dt, f_b, w, f_b * dt, w * dt, z, z))
+    first = flt.update_zero_rate(dt, 0.05 * DEG)
+    assert not first.accepted
+    assert flt.kf.x.bg[1] == bg0  # untouched (the single spike would have moved it by ~ -2600 * P / (P + R))
+    for k in range(2, 12):  # 0.2 s more at rest: the window now holds the spike and ten quiet steps
+        t = k * dt
+        flt.set_stationary(t, True)
+        flt.predict(ImuStep(t, dt, f_b, w_b, f_b * dt, w_b * dt, z, z))
+    second = flt.update_zero_rate(11 * dt, 0.05 * DEG)
+    assert second.accepted
+    moved_degph = math.degrees(float(flt.kf.x.bg[1]) - bg0) * 3600.0
+    # the window mean is -2600/11 = -236 deg/h with a vibration std of about 2 * 750 / sqrt(11) = 450 deg/h:
+    # the bias moves a little, not by the spike's share of 2600 deg/h
+    assert abs(moved_degph) < 60.0, moved_degph
