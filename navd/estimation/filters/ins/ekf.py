@@ -123,7 +123,12 @@ class InsEkf:
         F = self._F
         F[IP:IP + 3, IV:IV + 3] = np.eye(3)
         p = self.p
-        for i, tau in ((IBG, p.gyro_bias_tau_s), (IBA, p.accel_bias_tau_s), (ISG, p.gyro_scale_tau_s), (ISA, p.accel_scale_tau_s)):
+        # the accelerometer bias error is a random walk (no decay; its density 2 sigma^2 / tau is the
+        # Gauss-Markov in-run part's): the nominal bias is held between updates, so the error of the
+        # turn-on part (accel_bias_init_sigma_mps2) does not revert to zero, and a decaying error
+        # forgot it within tau (300 s) while pitch and this bias stay hard to tell apart, leaving a
+        # wrong estimate from the first fixes after the start overconfident for the outages after it
+        for i, tau in ((IBG, p.gyro_bias_tau_s), (ISG, p.gyro_scale_tau_s), (ISA, p.accel_scale_tau_s)):
             F[i:i + 3, i:i + 3] = -np.eye(3) / tau
         # flat positions of the entries transition() rewrites each interval, in its value order
         idx: list[int] = []
