@@ -213,3 +213,22 @@ def test_magnetometer_heading_is_tilt_compensated_and_gated() -> None:
     assert ok.accepted and math.degrees(flt.solution().heading_rad) == pytest.approx(math.degrees(1.1), abs=0.6)
     bad = flt.update_heading(0.0, true_yaw + 1.5, math.radians(2.0), gate_sd=3.0)
     assert not bad.accepted
+
+
+def test_accel_bias_uncertainty_is_not_forgotten_without_aiding() -> None:
+    # the nominal accelerometer bias is held between updates, so its error (the turn-on part) does not
+    # decay: 120 s of free inertial at rest keep (and grow) its std; on a Gauss-Markov error it fell to
+    # 0.034 m/s^2 from 0.05 (the gyro bias stays Gauss-Markov: its std decays)
+    from navd.estimation.filters.ins.ekf import IBA, IBG
+
+    flt = create_filter("ins", _setup())
+    assert isinstance(flt, InsFilter)
+    flt.initialize(_init(0.0, math.radians(2.0)))
+    flt.kf.flush_covariance()
+    ba0, bg0 = math.sqrt(flt.kf.P[IBA, IBA]), math.sqrt(flt.kf.P[IBG, IBG])
+    dt = 0.02
+    for k in range(1, 6001):
+        flt.predict(_level_step(k * dt, dt))
+    flt.kf.flush_covariance()
+    assert math.sqrt(flt.kf.P[IBA, IBA]) >= ba0
+    assert math.sqrt(flt.kf.P[IBG, IBG]) < 0.9 * bg0
