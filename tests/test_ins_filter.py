@@ -217,8 +217,9 @@ def test_magnetometer_heading_is_tilt_compensated_and_gated() -> None:
 
 def test_accel_bias_uncertainty_is_not_forgotten_without_aiding() -> None:
     # the nominal accelerometer bias is held between updates, so its error (the turn-on part) does not
-    # decay: 120 s of free inertial at rest keep (and grow) its std; on a Gauss-Markov error it fell to
-    # 0.034 m/s^2 from 0.05 (the gyro bias stays Gauss-Markov: its std decays)
+    # decay: 300 s of free inertial at rest keep its std (on a Gauss-Markov error it fell to 0.034 m/s^2
+    # from 0.05 in 120 s), and it walks up to the spread of the bias itself (turn-on and in-run, in
+    # quadrature), not beyond (0.052 m/s^2 at 300 s otherwise). The gyro bias stays Gauss-Markov
     from navd.estimation.filters.ins.ekf import IBA, IBG
 
     flt = create_filter("ins", _setup())
@@ -226,9 +227,14 @@ def test_accel_bias_uncertainty_is_not_forgotten_without_aiding() -> None:
     flt.initialize(_init(0.0, math.radians(2.0)))
     flt.kf.flush_covariance()
     ba0, bg0 = math.sqrt(flt.kf.P[IBA, IBA]), math.sqrt(flt.kf.P[IBG, IBG])
+    p = flt.p
+    spread = math.hypot(p.accel_bias_init_sigma_mps2, p.accel_bias_sigma_mps2)
+    assert spread - ba0 < 0.02 * ba0  # the walk reaches the bound within the run
     dt = 0.02
-    for k in range(1, 6001):
+    for k in range(1, 15001):
         flt.predict(_level_step(k * dt, dt))
     flt.kf.flush_covariance()
-    assert math.sqrt(flt.kf.P[IBA, IBA]) >= ba0
+    ba = math.sqrt(flt.kf.P[IBA, IBA])
+    assert ba0 <= ba <= spread * (1.0 + 1e-4)  # (one covariance interval past the ceiling)
+    assert ba > 0.5 * (ba0 + spread)  # it walked
     assert math.sqrt(flt.kf.P[IBG, IBG]) < 0.9 * bg0

@@ -185,7 +185,9 @@ class InsEkf:
         c[IV:IV + 3] = 1e4
         c[IA:IA + 3] = (math.pi / 2) ** 2
         c[IBG:IBG + 3] = p.gyro_bias_limit_radps**2
-        c[IBA:IBA + 3] = p.accel_bias_limit_mps2**2
+        # the accelerometer bias error walks (no decay): bounded by the spread of the bias itself,
+        # turn-on and in-run parts (a day parked grew it to 0.24 m/s^2 otherwise)
+        c[IBA:IBA + 3] = min(p.accel_bias_limit_mps2**2, p.accel_bias_init_sigma_mps2**2 + p.accel_bias_sigma_mps2**2)
         c[ISG:ISG + 3] = p.scale_limit**2
         c[ISA:ISA + 3] = p.scale_limit**2
         c[ISO] = 0.2**2
