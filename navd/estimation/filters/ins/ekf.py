@@ -14,7 +14,8 @@ Conventions (one per state group, used consistently by F, H and feedback):
   attitude:             C_est = (I - [phi x]) C_true    (feedback: q <- q(phi) * q)
   sensor errors, odometer scale, mounting, GNSS velocity lag, lever arm, time offset: dx = true - estimate
   (feedback: add)
-Biases and scale factors are first-order Gauss-Markov in the covariance; the
+The gyro bias and the scale factors are first-order Gauss-Markov in the covariance, the
+accelerometer bias a capped random walk (InsEkf.__init__ says why); the
 nominal values stay constant between updates (the error state is reset to
 zero after each feedback), as in KF-GINS.
 """
