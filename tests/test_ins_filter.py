@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from ins_engine_run import run_ins
 
 from navd.config import Config, filter_params
 from navd.estimation.base import FilterSetup, GnssMeasurement, ImuStep, InitialState, create_filter
@@ -146,23 +147,9 @@ def test_mounting_misalignment_is_estimated() -> None:
     cfg = SimConfig(duration_s=150.0, imu_rate_hz=25.0, stop_s=10.0, hills=False,
                     mount_pitch_yaw_rad=(2.0 * DEG, -1.5 * DEG), lever_arm_m=(0, 0, 0))
     inp = sim_inputs(simulate(cfg, 8), sim_config(cfg))
-    from navd.estimation.filters.ins import filter as filter_mod
-
-    created: list[InsFilter] = []
-    real_init = filter_mod.InsFilter.__init__
-
-    def spy(self: InsFilter, *args: object, **kw: object) -> None:
-        real_init(self, *args, **kw)  # type: ignore[arg-type]
-        created.append(self)
-
-    filter_mod.InsFilter.__init__ = spy  # type: ignore[method-assign]
-    try:
-        r = evaluate.run_filter("ins", inp, [])
-    finally:
-        filter_mod.InsFilter.__init__ = real_init  # type: ignore[method-assign]
-    assert r.error is None and r.main is not None and np.all(np.isfinite(r.main.en_m))
-    x = created[-1].kf.x  # the engine's filter (the first one only checked the name)
-    assert created[-1].mount_aligned
+    flt, _ = run_ins(inp)
+    x = flt.kf.x
+    assert flt.mount_aligned
     assert math.degrees(x.mount[0]) == pytest.approx(2.0, abs=0.3)  # through the Engine: 1.99
     assert math.degrees(x.mount[1]) == pytest.approx(-1.5, abs=0.3)  # -1.43
 

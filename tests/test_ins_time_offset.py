@@ -9,10 +9,10 @@ import math
 
 import numpy as np
 import pytest
+from ins_engine_run import run_ins
 
 from navd.analysis.metrics import Track
 from navd.estimation.filters.ins import aiding
-from navd.estimation.filters.ins import filter as filter_mod
 from navd.estimation.filters.ins.ekf import IT, InsEkf
 from navd.estimation.filters.ins.filter import InsFilter
 from navd.estimation.filters.ins.mechanization import Nominal
@@ -50,23 +50,6 @@ def test_position_column_is_the_derivative_of_the_innovation() -> None:
     assert not H0[:, IT].any() and off.P[IT, IT] == 0.0  # not estimated: no column, no variance
 
 
-def _run(inp: evaluate.Inputs) -> tuple[InsFilter, evaluate.FilterResult]:
-    created: list[InsFilter] = []
-    real_init = filter_mod.InsFilter.__init__
-
-    def spy(self: InsFilter, *args: object, **kw: object) -> None:
-        real_init(self, *args, **kw)  # type: ignore[arg-type]
-        created.append(self)
-
-    filter_mod.InsFilter.__init__ = spy  # type: ignore[method-assign]
-    try:
-        r = evaluate.run_filter("ins", inp, [])
-    finally:
-        filter_mod.InsFilter.__init__ = real_init  # type: ignore[method-assign]
-    assert r.error is None and r.main is not None and np.all(np.isfinite(r.main.en_m))
-    return created[-1], r  # the engine's filter (the first one only checked the name)
-
-
 def _late_imu_inputs(time_offset_std_s: float) -> evaluate.Inputs:
     cfg = SimConfig(duration_s=150.0, imu_rate_hz=25.0, stop_s=10.0, hills=False, lever_arm_m=(0, 0, 0))
     base = sim_config(cfg)
@@ -84,10 +67,10 @@ def test_offset_is_estimated_and_the_solution_published_on_the_gnss_timeline() -
     """IMU samples stamped 0.2 s late, the engine's own estimate off: the filter state finds the offset
     (through the Engine: within 30 ms), and the states it publishes are on the true timeline, so the error with
     GNSS is smaller than with the state off (which fits the late IMU to the fixes as it can)."""
-    flt, r = _run(_late_imu_inputs(0.3))
+    flt, r = run_ins(_late_imu_inputs(0.3))
     assert flt.kf.x.time_offset == pytest.approx(-IMU_LATE_S, abs=0.03)
     assert math.sqrt(flt.kf.P[IT, IT]) < 0.03
-    _, r0 = _run(_late_imu_inputs(0.0))
+    _, r0 = run_ins(_late_imu_inputs(0.0))
     ref = r.main  # the truth is on the GNSS timeline
     inp = _late_imu_inputs(0.3)
 
